@@ -1,0 +1,184 @@
+<!--
+  Festo Robotino 4, three-wheeled omnidirectional mobile robot.
+
+  Values here mirror twin/params.py (ROBOTINO4); tests/test_model.py checks that they agree.
+  Units: m, kg, s, rad (angles in this file are in degrees, as MJCF's default).
+
+  Frames
+    base      free body, origin at the robot centre at wheel-axle height (0.0625 m above the floor),
+              x forward, z up: the paper's local frame (X_L, Y_L).
+    wheelN    at L (cos a, sin a, 0), a = 60, 180, 300 deg. Local z = hinge axis = -(radial direction), so a
+              positive wheel speed moves the wheel centre along (-sin a, cos a): the sign of row N of the
+              paper's J (Eq. 6). Local x is up, local y is the wheel's driving direction.
+
+  Omni wheel (outer radius R = 0.0625 m)
+    2 staggered rows x 8 passive rollers = 16 rollers per wheel, rows 22.5 deg apart and 24 mm apart along
+    the axle. The real wheel has about 24 rollers in 3 rows; two rows of 8 keep the envelope round to
+    0.24 mm while costing a third fewer bodies. Each roller is a hinge about its own axis (the tangent of the
+    wheel circle) carrying a capsule of radius 12.5 mm centred at R_c = 50 mm. The capsule's half-length
+    h = R_c tan(pi/32) = 4.925 mm puts its lowest point back at R exactly where contact hands over to the next
+    roller (every 11.25 deg), so the support height stays within [R, R + 0.24 mm] as the wheel turns: the
+    envelope is round and the robot does not bob or drift (sphere rollers drift; see reference §5).
+
+  Contacts: every robot geom has contype 1 / conaffinity 0, the floor and obstacles 1 / 1, so robot
+  geoms touch the world but never each other.
+
+  Motors: velocity servos at the motor shaft (gear 32 : 1) behind a first-order set-point filter that stands
+  for the motor's embedded speed controller. ctrl is the motor speed set point in rad/s, limited to
+  3000 rpm = 314.159 rad/s; forcerange is the motor torque limit (0.2 N m, 6.4 N m at the wheel).
+  Elliptic friction cones: pyramidal cones make friction direction-dependent, which showed up as drift.
+-->
+<mujoco model="robotino4">
+  <compiler angle="degree" autolimits="true"/>
+
+  <option timestep="0.002" integrator="implicitfast" solver="Newton" cone="elliptic" iterations="50" ls_iterations="20"/>
+
+  <default>
+    <default class="robotino4">
+      <geom contype="1" conaffinity="0"/>
+      <default class="visual">
+        <geom contype="0" conaffinity="0" group="2" density="0"/>
+      </default>
+      <default class="collision">
+        <geom group="3" density="0"/>
+        <default class="roller">
+          <geom type="capsule" size="0.0125 0.004925" zaxis="0 1 0" mass="0.01" condim="3" friction="0.9 0.005 0.0001"
+                rgba="0.15 0.15 0.15 1" group="1"/>
+        </default>
+      </default>
+      <default class="roller_joint">
+        <joint type="hinge" axis="0 1 0" damping="1e-4" armature="1e-6"/>
+      </default>
+      <default class="wheel_joint">
+        <joint type="hinge" axis="0 0 1" armature="0.003"/>
+      </default>
+      <!-- motor + its embedded speed controller: the set point passes a first-order lag (the identified
+           response of paper §3.1.2, tau = 0.05 s) into a stiff velocity servo at the motor shaft,
+           torque = kv (set point - gear * wheel speed), limited to +-0.2 N m (6.4 N m at the wheel). -->
+      <default class="motor">
+        <general gear="32" dyntype="filterexact" dynprm="0.05" gainprm="0.05" biastype="affine" biasprm="0 0 -0.05"
+                 ctrlrange="-314.159265 314.159265" forcerange="-0.2 0.2"/>
+      </default>
+    </default>
+  </default>
+
+  <asset>
+    <material name="chassis" rgba="0.78 0.80 0.82 1"/>
+    <material name="top" rgba="0.25 0.27 0.30 1"/>
+    <material name="bumper" rgba="0.10 0.10 0.10 1"/>
+    <material name="hub" rgba="0.55 0.57 0.60 1"/>
+  </asset>
+
+  <worldbody>
+    <body name="base" pos="0 0 0.0625" childclass="robotino4">
+      <freejoint name="root"/>
+      <inertial pos="0 0 0.0375" mass="18.32" diaginertia="0.335 0.335 0.470"/>
+      <!-- chassis 0.03 m .. 0.28 m above the floor; bumper strip 0.03 .. 0.07 m, 3.5 mm proud of it -->
+      <geom name="chassis" class="collision" type="cylinder" size="0.2265 0.105" pos="0 0 0.1125"/>
+      <geom name="bumper" class="collision" type="cylinder" size="0.230 0.02" pos="0 0 -0.0125"/>
+      <geom class="visual" type="cylinder" size="0.2265 0.105" pos="0 0 0.1125" material="chassis"/>
+      <geom class="visual" type="cylinder" size="0.230 0.02" pos="0 0 -0.0125" material="bumper"/>
+      <geom class="visual" type="cylinder" size="0.20 0.004" pos="0 0 0.2215" material="top"/>
+      <geom class="visual" type="box" size="0.03 0.01 0.004" pos="0.17 0 0.2215" rgba="0.9 0.3 0.1 1"/>
+      <site name="imu" pos="0 0 0" size="0.01"/>
+      <site name="bumper" type="cylinder" size="0.236 0.024" pos="0 0 -0.0125" rgba="0 0 0 0"/>
+      <!-- nine IR distance sensors, sensor n at 40 deg (n - 1), 0.0625 m above the floor -->
+      <site name="ir1" pos="0.2305 0 0" zaxis="1 0 0" size="0.005"/>
+      <site name="ir2" pos="0.176574 0.148163 0" zaxis="0.766044 0.642788 0" size="0.005"/>
+      <site name="ir3" pos="0.040026 0.226998 0" zaxis="0.173648 0.984808 0" size="0.005"/>
+      <site name="ir4" pos="-0.115250 0.199619 0" zaxis="-0.5 0.866025 0" size="0.005"/>
+      <site name="ir5" pos="-0.216600 0.078836 0" zaxis="-0.939693 0.342020 0" size="0.005"/>
+      <site name="ir6" pos="-0.216600 -0.078836 0" zaxis="-0.939693 -0.342020 0" size="0.005"/>
+      <site name="ir7" pos="-0.115250 -0.199619 0" zaxis="-0.5 -0.866025 0" size="0.005"/>
+      <site name="ir8" pos="0.040026 -0.226998 0" zaxis="0.173648 -0.984808 0" size="0.005"/>
+      <site name="ir9" pos="0.176574 -0.148163 0" zaxis="0.766044 -0.642788 0" size="0.005"/>
+
+      <body name="wheel1" pos="0.09125 0.158050 0" xyaxes="0 0 1 -0.866025 0.5 0">
+        <joint name="wheel1" class="wheel_joint"/>
+        <inertial pos="0 0 0" mass="0.4" diaginertia="0.0005 0.0005 0.0008"/>
+        <geom class="visual" type="cylinder" size="0.045 0.028" material="hub"/>
+        <replicate count="8" euler="0 0 45">
+          <body name="wheel1_roller_a" pos="0.05 0 0.012">
+            <joint name="wheel1_roll_a" class="roller_joint"/>
+            <geom class="roller"/>
+          </body>
+        </replicate>
+        <frame euler="0 0 22.5">
+          <replicate count="8" euler="0 0 45">
+            <body name="wheel1_roller_b" pos="0.05 0 -0.012">
+              <joint name="wheel1_roll_b" class="roller_joint"/>
+              <geom class="roller"/>
+            </body>
+          </replicate>
+        </frame>
+      </body>
+
+      <body name="wheel2" pos="-0.1825 0 0" xyaxes="0 0 1 0 -1 0">
+        <joint name="wheel2" class="wheel_joint"/>
+        <inertial pos="0 0 0" mass="0.4" diaginertia="0.0005 0.0005 0.0008"/>
+        <geom class="visual" type="cylinder" size="0.045 0.028" material="hub"/>
+        <replicate count="8" euler="0 0 45">
+          <body name="wheel2_roller_a" pos="0.05 0 0.012">
+            <joint name="wheel2_roll_a" class="roller_joint"/>
+            <geom class="roller"/>
+          </body>
+        </replicate>
+        <frame euler="0 0 22.5">
+          <replicate count="8" euler="0 0 45">
+            <body name="wheel2_roller_b" pos="0.05 0 -0.012">
+              <joint name="wheel2_roll_b" class="roller_joint"/>
+              <geom class="roller"/>
+            </body>
+          </replicate>
+        </frame>
+      </body>
+
+      <body name="wheel3" pos="0.09125 -0.158050 0" xyaxes="0 0 1 0.866025 0.5 0">
+        <joint name="wheel3" class="wheel_joint"/>
+        <inertial pos="0 0 0" mass="0.4" diaginertia="0.0005 0.0005 0.0008"/>
+        <geom class="visual" type="cylinder" size="0.045 0.028" material="hub"/>
+        <replicate count="8" euler="0 0 45">
+          <body name="wheel3_roller_a" pos="0.05 0 0.012">
+            <joint name="wheel3_roll_a" class="roller_joint"/>
+            <geom class="roller"/>
+          </body>
+        </replicate>
+        <frame euler="0 0 22.5">
+          <replicate count="8" euler="0 0 45">
+            <body name="wheel3_roller_b" pos="0.05 0 -0.012">
+              <joint name="wheel3_roll_b" class="roller_joint"/>
+              <geom class="roller"/>
+            </body>
+          </replicate>
+        </frame>
+      </body>
+    </body>
+  </worldbody>
+
+  <actuator>
+    <general name="motor1" joint="wheel1" class="motor"/>
+    <general name="motor2" joint="wheel2" class="motor"/>
+    <general name="motor3" joint="wheel3" class="motor"/>
+  </actuator>
+
+  <sensor>
+    <jointpos name="wheel1_angle" joint="wheel1"/>
+    <jointpos name="wheel2_angle" joint="wheel2"/>
+    <jointpos name="wheel3_angle" joint="wheel3"/>
+    <jointvel name="wheel1_speed" joint="wheel1"/>
+    <jointvel name="wheel2_speed" joint="wheel2"/>
+    <jointvel name="wheel3_speed" joint="wheel3"/>
+    <gyro name="gyro" site="imu"/>
+    <accelerometer name="accelerometer" site="imu"/>
+    <rangefinder name="ir1" site="ir1"/>
+    <rangefinder name="ir2" site="ir2"/>
+    <rangefinder name="ir3" site="ir3"/>
+    <rangefinder name="ir4" site="ir4"/>
+    <rangefinder name="ir5" site="ir5"/>
+    <rangefinder name="ir6" site="ir6"/>
+    <rangefinder name="ir7" site="ir7"/>
+    <rangefinder name="ir8" site="ir8"/>
+    <rangefinder name="ir9" site="ir9"/>
+    <touch name="bumper" site="bumper"/>
+  </sensor>
+</mujoco>

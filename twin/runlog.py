@@ -1,0 +1,163 @@
+"""Recorded runs: the tabular time series of a run folder, written as it goes and read back.
+
+Format (documented for users in the README): ``timeseries.csv``, comma-separated, one header line of
+column names, one row per sample, SI units (m, rad, s, m/s, rad/s). ``t`` [s] is always the first column.
+Column names used across the package:
+
+    t                              simulated (or robot) time [s]
+    x_ref y_ref theta_ref          reference pose
+    x_est y_est theta_est          the estimate the controller saw
+    x_true y_true theta_true       ground truth (twin only)
+    x_odom y_odom theta_odom       the robot's odometry
+    vx_cmd vy_cmd omega_cmd        applied local twist command [m/s, m/s, rad/s]
+    w1_ref w2_ref w3_ref           wheel speed references [rad/s]
+    w1_meas w2_meas w3_meas        measured wheel speeds [rad/s]
+    solve_time                     MPC solve time [s] (NaN between MPC steps)
+    status                         MPC status code (see twin.control); NaN between MPC steps
+
+Commands may add their own columns. The MPC's predicted horizons go to ``plans.npz`` (arrays ``t`` (M,)
+and ``states`` (M, Hp + 1, 3)). Rows are flushed to disk as they are written, so an interrupted run keeps
+everything recorded up to the interruption.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.errors import ConfigError
+
+TIMESERIES = "timeseries.csv"
+PLANS = "plans.npz"
+
+
+@dataclass
+class RunLog:
+    """A recorded run in memory: equal-length float columns, optional MPC plans, metadata."""
+
+    columns: dict[str, np.ndarray]
+    plan_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    plans: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if "t" not in self.columns:
+            raise ConfigError("a run log needs a 't' column")
+        n = len(self.columns["t"])
+        for k, v in self.columns.items():
+            if len(v) != n:
+                raise ConfigError(f"column {k!r} has {len(v)} samples, 't' has {n}")
+
+    def __len__(self) -> int:
+        return len(self.columns["t"])
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self.columns:
+            raise ConfigError(f"run log has no column {name!r}; columns: {', '.join(self.columns)}")
+        return self.columns[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.columns
+
+    def xyt(self, prefix: str) -> np.ndarray | None:
+        """``(N, 3)`` array of ``x_<prefix>, y_<prefix>, theta_<prefix>``, or None if absent."""
+        names = [f"x_{prefix}", f"y_{prefix}", f"theta_{prefix}"]
+        if not all(n in self.columns for n in names):
+            return None
+        return np.column_stack([self.columns[n] for n in names])
+
+    @classmethod
+    def load(cls, run_dir: str | Path) -> RunLog:
+        """Read ``timeseries.csv`` (and ``plans.npz`` if present) from a run folder."""
+        d = Path(run_dir)
+        path = d / TIMESERIES
+        if not path.is_file():
+            raise ConfigError(f"{str(d)!r} is not a run folder: {TIMESERIES} is missing")
+        with path.open(newline="") as f:
+            reader = csv.reader(f)
+            try:
+                header = next(reader)
+            except StopIteration:
+                raise ConfigError(f"{path} is empty") from None
+            rows = []
+            for lineno, row in enumerate(reader, start=2):
+                if len(row) != len(header):
+                    if lineno > 2 and not any(row):
+                        continue
+                    # a run interrupted mid-write can leave a truncated last line; drop it
+                    break
+                try:
+                    rows.append([float(v) for v in row])
+                except ValueError:
+                    raise ConfigError(f"{path}:{lineno}: not a number in {row!r}") from None
+        data = np.array(rows, dtype=float).reshape(-1, len(header))
+        cols = {name: data[:, i].copy() for i, name in enumerate(header)}
+        log = cls(cols)
+        plans_path = d / PLANS
+        if plans_path.is_file():
+            with np.load(plans_path) as z:
+                log.plan_times = z["t"]
+                log.plans = z["states"]
+        return log
+
+
+class RunWriter:
+    """Appends rows to ``timeseries.csv`` in a run folder, flushing every ``flush_every`` rows."""
+
+    def __init__(self, run_dir: str | Path, columns: list[str], flush_every: int = 50) -> None:
+        if not columns or columns[0] != "t":
+            raise ConfigError("the first column of a run log must be 't'")
+        self.dir = Path(run_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.columns = list(columns)
+        self._file = (self.dir / TIMESERIES).open("w", newline="")
+        self._buf = io.StringIO()
+        self._writer = csv.writer(self._buf)
+        self._writer.writerow(self.columns)
+        self._pending = 0
+        self._flush_every = flush_every
+        self._plan_t: list[float] = []
+        self._plans: list[np.ndarray] = []
+        self.rows = 0
+        self.flush()
+
+    def write(self, row: dict[str, float]) -> None:
+        """Append one sample; missing columns are written as NaN."""
+        self._writer.writerow([repr(float(row.get(c, np.nan))) for c in self.columns])
+        self.rows += 1
+        self._pending += 1
+        if self._pending >= self._flush_every:
+            self.flush()
+
+    def write_plan(self, t: float, states: np.ndarray) -> None:
+        """Keep the MPC's predicted states ``(Hp + 1, 3)`` made at time ``t`` [s]."""
+        self._plan_t.append(float(t))
+        self._plans.append(np.asarray(states, dtype=float))
+
+    def flush(self) -> None:
+        """Write buffered rows through to the file."""
+        self._file.write(self._buf.getvalue())
+        self._file.flush()
+        self._buf.seek(0)
+        self._buf.truncate()
+        self._pending = 0
+
+    def close(self) -> None:
+        """Flush rows and write the plans; safe to call twice."""
+        if self._file.closed:
+            return
+        self.flush()
+        self._file.close()
+        if self._plans:
+            np.savez(self.dir / PLANS, t=np.array(self._plan_t), states=np.stack(self._plans))
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
