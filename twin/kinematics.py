@@ -100,6 +100,18 @@ def rpm_to_wheel_speed(rpm: np.ndarray, gear_ratio: float = ROBOTINO4.gear_ratio
     return np.asarray(rpm, dtype=float) * 2.0 * math.pi / 60.0 / gear_ratio
 
 
+def scale_to_limit(wheel_speeds: np.ndarray, limit: float) -> tuple[np.ndarray, float]:
+    """Scale wheel speeds uniformly so none exceeds ``limit``; returns (speeds, scale ≤ 1).
+
+    Scaling all three wheels by one factor keeps the direction of the twist and its curvature, where
+    clipping each wheel on its own would turn the robot.
+    """
+    w = np.asarray(wheel_speeds, dtype=float)
+    peak = float(np.max(np.abs(w))) if w.size else 0.0
+    scale = 1.0 if peak <= limit else limit / peak
+    return w * scale, scale
+
+
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     """Wrap an angle [rad] to (-π, π]."""
     return np.arctan2(np.sin(angle), np.cos(angle))

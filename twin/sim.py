@@ -213,7 +213,9 @@ class Twin:
         self._wheel_qadr = np.array([m.joint(w).qposadr[0] for w in WHEELS])
         self._wheel_vadr = np.array([m.joint(w).dofadr[0] for w in WHEELS])
         self._motor_ids = np.array([m.actuator(a).id for a in MOTORS])
-        self._sensor_adr = {m.sensor(i).name: (int(m.sensor_adr[i]), int(m.sensor_dim[i])) for i in range(m.nsensor)}
+        self._sensor_adr = {
+            m.sensor(i).name: (int(m.sensor_adr[i]), int(m.sensor_dim[i])) for i in range(m.nsensor)
+        }
         self._ir_adr = np.array([self._sensor_adr[n][0] for n in DISTANCE_SENSORS])
         self._gear = float(m.actuator_gear[self._motor_ids[0], 0])
         self._ctrl_limit = float(m.actuator_ctrlrange[self._motor_ids[0], 1])
@@ -236,6 +238,9 @@ class Twin:
         q[self._qadr : self._qadr + 3] = (p[0], p[1], self._base_height)
         q[self._qadr + 3 : self._qadr + 7] = (math.cos(p[2] / 2), 0.0, 0.0, math.sin(p[2] / 2))
         mujoco.mj_forward(self.model, self.data)
+        self._fresh = True
+        self._theta = float(p[2])
+        self._yaw = yaw_of_quat(q[self._qadr + 3 : self._qadr + 7])
         self._command = np.zeros(3)
         self._distance = 0.0
         self._odometry.reset(p, self.wheel_angles())
@@ -259,26 +264,33 @@ class Twin:
         q = self.data.qpos
         x0, y0 = q[self._qadr], q[self._qadr + 1]
         mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        self._fresh = False
         self._distance += math.hypot(q[self._qadr] - x0, q[self._qadr + 1] - y0)
+        yaw = yaw_of_quat(q[self._qadr + 3 : self._qadr + 7])
+        d = yaw - self._yaw
+        self._theta += d - 2.0 * math.pi * round(d / (2.0 * math.pi))
+        self._yaw = yaw
         self._odometry.update(q[self._wheel_qadr], self.control_period)
 
     def step_twist(self, twist: np.ndarray) -> None:
-        """One control period with the wheel speeds that J gives for a local twist [m/s, m/s, rad/s]."""
-        self.step(kinematics.twist_to_wheel_speeds(finite_vector("twist", twist, 3), self.params))
+        """One control period with the wheel speeds that J gives for a local twist [m/s, m/s, rad/s].
+
+        A twist beyond the motor limit is scaled down as a whole (direction kept).
+        """
+        wheels = kinematics.twist_to_wheel_speeds(finite_vector("twist", twist, 3), self.params)
+        self.step(kinematics.scale_to_limit(wheels, self.wheel_speed_limit)[0])
 
     # ---------------------------------------------------------------------------------- ground truth
     def pose(self) -> Pose2D:
-        """Ground-truth planar pose of the base."""
+        """Ground-truth planar pose of the base; θ is continuous (turns accumulate, like the odometry's)."""
         q = self.data.qpos
-        a = self._qadr
-        return Pose2D(float(q[a]), float(q[a + 1]), yaw_of_quat(q[a + 3 : a + 7]))
+        return Pose2D(float(q[self._qadr]), float(q[self._qadr + 1]), self._theta)
 
     def twist(self) -> np.ndarray:
         """Ground-truth local twist ``(vx, vy, ω)`` in [m/s, m/s, rad/s]."""
         v = self.data.qvel
         a = self._vadr
-        th = self.pose().theta
-        c, s = math.cos(th), math.sin(th)
+        c, s = math.cos(self._yaw), math.sin(self._yaw)
         vx, vy = v[a], v[a + 1]
         # free-joint angular velocity is in the body frame; its z is the yaw rate on a flat floor
         return np.array([c * vx + s * vy, -s * vx + c * vy, v[a + 5]])
@@ -325,17 +337,25 @@ class Twin:
         """The odometry's local twist over the last control period [m/s, m/s, rad/s]."""
         return self._odometry.twist.copy()
 
+    def _sensordata(self) -> np.ndarray:
+        # mj_step evaluates sensors before it integrates, so after a step they are one physics step
+        # old; a forward pass (state unchanged, next step unaffected) brings them to the current state
+        if not self._fresh:
+            mujoco.mj_forward(self.model, self.data)
+            self._fresh = True
+        return self.data.sensordata
+
     def sensor(self, name: str) -> np.ndarray:
-        """Raw MuJoCo reading of the sensor called ``name``."""
+        """MuJoCo reading of the sensor called ``name`` at the current state."""
         if name not in self._sensor_adr:
             raise ConfigError(f"unknown sensor {name!r}; valid names: {', '.join(self._sensor_adr)}")
         adr, dim = self._sensor_adr[name]
-        return self.data.sensordata[adr : adr + dim].copy()
+        return self._sensordata()[adr : adr + dim].copy()
 
     def distances(self) -> np.ndarray:
         """The nine IR distance sensors in [m], clamped to the sensor range; max means nothing seen."""
         lo, hi = self.params.distance_sensor_range
-        raw = self.data.sensordata[self._ir_adr]
+        raw = self._sensordata()[self._ir_adr]
         return np.where((raw < 0.0) | (raw > hi), hi, np.maximum(raw, lo))
 
     def bumper_force(self) -> float:
@@ -361,6 +381,4 @@ class Twin:
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised since reset, by name (empty when all is well)."""
-        return {
-            mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(self.data.warning) if w.number
-        }
+        return {mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(self.data.warning) if w.number}

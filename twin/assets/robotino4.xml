@@ -82,16 +82,17 @@
       <geom class="visual" type="box" size="0.03 0.01 0.004" pos="0.17 0 0.2215" rgba="0.9 0.3 0.1 1"/>
       <site name="imu" pos="0 0 0" size="0.01"/>
       <site name="bumper" type="cylinder" size="0.236 0.024" pos="0 0 -0.0125" rgba="0 0 0 0"/>
-      <!-- nine IR distance sensors, sensor n at 40 deg (n - 1), 0.0625 m above the floor -->
-      <site name="ir1" pos="0.2305 0 0" zaxis="1 0 0" size="0.005"/>
-      <site name="ir2" pos="0.176574 0.148163 0" zaxis="0.766044 0.642788 0" size="0.005"/>
-      <site name="ir3" pos="0.040026 0.226998 0" zaxis="0.173648 0.984808 0" size="0.005"/>
-      <site name="ir4" pos="-0.115250 0.199619 0" zaxis="-0.5 0.866025 0" size="0.005"/>
-      <site name="ir5" pos="-0.216600 0.078836 0" zaxis="-0.939693 0.342020 0" size="0.005"/>
-      <site name="ir6" pos="-0.216600 -0.078836 0" zaxis="-0.939693 -0.342020 0" size="0.005"/>
-      <site name="ir7" pos="-0.115250 -0.199619 0" zaxis="-0.5 -0.866025 0" size="0.005"/>
-      <site name="ir8" pos="0.040026 -0.226998 0" zaxis="0.173648 -0.984808 0" size="0.005"/>
-      <site name="ir9" pos="0.176574 -0.148163 0" zaxis="0.766044 -0.642788 0" size="0.005"/>
+      <!-- nine IR distance sensors on the chassis wall (behind the bumper strip), sensor n at 40 deg (n - 1),
+           0.0625 m above the floor; a rangefinder ignores its own body's geoms -->
+      <site name="ir1" pos="0.226500 0.000000 0" zaxis="1 0 0" size="0.005"/>
+      <site name="ir2" pos="0.173509 0.145591 0" zaxis="0.766044 0.642788 0" size="0.005"/>
+      <site name="ir3" pos="0.039331 0.223059 0" zaxis="0.173648 0.984808 0" size="0.005"/>
+      <site name="ir4" pos="-0.113250 0.196155 0" zaxis="-0.5 0.866025 0" size="0.005"/>
+      <site name="ir5" pos="-0.212840 0.077468 0" zaxis="-0.939693 0.342020 0" size="0.005"/>
+      <site name="ir6" pos="-0.212840 -0.077468 0" zaxis="-0.939693 -0.342020 0" size="0.005"/>
+      <site name="ir7" pos="-0.113250 -0.196155 0" zaxis="-0.5 -0.866025 0" size="0.005"/>
+      <site name="ir8" pos="0.039331 -0.223059 0" zaxis="0.173648 -0.984808 0" size="0.005"/>
+      <site name="ir9" pos="0.173509 -0.145591 0" zaxis="0.766044 -0.642788 0" size="0.005"/>
 
       <body name="wheel1" pos="0.09125 0.158050 0" xyaxes="0 0 1 -0.866025 0.5 0">
         <joint name="wheel1" class="wheel_joint"/>
