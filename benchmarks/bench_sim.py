@@ -26,7 +26,7 @@ from twin.sim import Twin
 
 
 def commands(twin: Twin, seconds: float) -> np.ndarray:
-    n = int(round(seconds / twin.control_period))
+    n = round(seconds / twin.control_period)
     t = np.arange(n) * twin.control_period
     w = 2 * math.pi / 20.0
     twists = np.column_stack([0.4 * np.cos(w * t), 0.3 * np.cos(2 * w * t), 0.3 * np.sin(w * t)])
@@ -118,10 +118,12 @@ def main() -> None:
     print(f"{'':10s} {'steps/s':>10s} {'us/step':>9s} {'x real time':>12s}")
     for k in best:
         print(
-            f"{k:10s} {res['steps_per_s'][k]:10.0f} {res['us_per_step'][k]:9.1f} {res['real_time_factor'][k]:12.1f}"
+            f"{k:10s} {res['steps_per_s'][k]:10.0f} {res['us_per_step'][k]:9.1f} "
+            f"{res['real_time_factor'][k]:12.1f}"
         )
     print(
-        f"Python overhead of Twin.step over raw C (rollout): {100 * res['python_overhead_twin_vs_rollout']:.1f} %"
+        "Python overhead of Twin.step over raw C (rollout): "
+        f"{100 * res['python_overhead_twin_vs_rollout']:.1f} %"
     )
     print(f"  (a bare Python mj_step loop: {100 * res['python_overhead_mj_step_vs_rollout']:.1f} %)")
     print(f"final qpos vs rollout, max |diff|: twin {agree['twin']:.2e}, mj_step {agree['mj_step']:.2e}")

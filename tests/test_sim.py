@@ -179,7 +179,7 @@ def test_valid_control_periods():
 
 def test_unknown_names_and_files():
     tw = Twin()
-    with pytest.raises(ConfigError, match="unknown sensor 'lidar'.*gyro"):
+    with pytest.raises(ConfigError, match=r"unknown sensor 'lidar'.*gyro"):
         tw.sensor("lidar")
     with pytest.raises(ConfigError, match="does not exist"):
         Twin(scene="/nonexistent/scene.xml")

@@ -70,7 +70,7 @@ def drive(
         kinematics.twist_to_wheel_speeds(twist, twin.params), twin.wheel_speed_limit
     )
     limited = scale < 1.0
-    n = int(round(duration / twin.control_period))
+    n = round(duration / twin.control_period)
     writer = None
     if out is not None:
         cols = ["t", "x_true", "y_true", "theta_true", "x_odom", "y_odom", "theta_odom"]
@@ -134,7 +134,9 @@ def run(args: argparse.Namespace) -> Summary:
     given = [getattr(args, n) for n in ("vx", "vy", "omega")]
     if all(v is None for v in given):
         given = [0.5, 0.0, 0.0]
-    twist = np.array([finite_float(f"--{n}", v or 0.0) for n, v in zip(("vx", "vy", "omega"), given)])
+    twist = np.array(
+        [finite_float(f"--{n}", v or 0.0) for n, v in zip(("vx", "vy", "omega"), given, strict=True)]
+    )
     if args.duration < 0:
         raise ConfigError(f"--duration must be in [0, {MAX_DURATION:g}] s, got {args.duration}")
     res = drive(twist, args.duration, start=tuple(args.start), out=args.out, show_progress=True)
