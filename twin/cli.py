@@ -26,6 +26,7 @@ COMMANDS = (
     "twin.commands.serve",
     "twin.commands.mirror",
     "twin.commands.compare",
+    "twin.commands.export_urdf",
 )
 
 

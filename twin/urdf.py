@@ -1,0 +1,125 @@
+"""Export the twin's robot as URDF, for ROS tools (robot_state_publisher, RViz) and other simulators.
+
+The URDF is derived from the compiled MJCF, not written by hand, so it cannot drift from the model:
+every body below ``base`` becomes a link (mass, centre of mass, inertia), every hinge a ``continuous``
+joint, every geom a visual (group 2) or collision element. URDF has no capsule, so a capsule roller is
+exported as its exact union: a cylinder and two spheres.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import mujoco
+import numpy as np
+
+from twin.sim import SCENE_XML, load_spec
+
+VISUAL_GROUP = 2
+
+
+def _rpy(quat: np.ndarray) -> tuple[float, float, float]:
+    """URDF roll, pitch, yaw (R = Rz(y) Ry(p) Rx(r)) of a MuJoCo quaternion (w, x, y, z)."""
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(quat, dtype=float))
+    r = m.reshape(3, 3)
+    pitch = math.asin(max(-1.0, min(1.0, -r[2, 0])))
+    if abs(r[2, 0]) < 1.0 - 1e-9:
+        roll = math.atan2(r[2, 1], r[2, 2])
+        yaw = math.atan2(r[1, 0], r[0, 0])
+    else:  # gimbal lock: put everything in yaw
+        roll = 0.0
+        yaw = math.atan2(-r[0, 1], r[1, 1])
+    return roll, pitch, yaw
+
+
+def _fmt(v: np.ndarray | tuple[float, ...]) -> str:
+    return " ".join(f"{float(x):.9g}" for x in v)
+
+
+def _origin(parent: ET.Element, pos: np.ndarray, quat: np.ndarray) -> None:
+    ET.SubElement(parent, "origin", xyz=_fmt(pos), rpy=_fmt(_rpy(quat)))
+
+
+def _geometry(parent: ET.Element, tag: str, shape: str, attrs: dict[str, str], pos, quat, name: str) -> None:
+    el = ET.SubElement(parent, tag, name=name)
+    _origin(el, pos, quat)
+    geom = ET.SubElement(el, "geometry")
+    ET.SubElement(geom, shape, **attrs)
+
+
+def _add_geom(link: ET.Element, m: mujoco.MjModel, g: int) -> None:
+    tag = "visual" if m.geom_group[g] == VISUAL_GROUP else "collision"
+    size, pos, quat = m.geom_size[g], m.geom_pos[g], m.geom_quat[g]
+    name = m.geom(g).name or f"geom{g}"
+    t = m.geom_type[g]
+    if t == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        _geometry(
+            link,
+            tag,
+            "cylinder",
+            {"radius": f"{size[0]:.9g}", "length": f"{2 * size[1]:.9g}"},
+            pos,
+            quat,
+            name,
+        )
+    elif t == mujoco.mjtGeom.mjGEOM_BOX:
+        _geometry(link, tag, "box", {"size": _fmt(2 * size)}, pos, quat, name)
+    elif t == mujoco.mjtGeom.mjGEOM_SPHERE:
+        _geometry(link, tag, "sphere", {"radius": f"{size[0]:.9g}"}, pos, quat, name)
+    elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        r, h = size[0], size[1]
+        _geometry(link, tag, "cylinder", {"radius": f"{r:.9g}", "length": f"{2 * h:.9g}"}, pos, quat, name)
+        axis = np.zeros(9)
+        mujoco.mju_quat2Mat(axis, quat)
+        z = axis.reshape(3, 3)[:, 2]
+        for s, end in ((1, "a"), (-1, "b")):
+            _geometry(link, tag, "sphere", {"radius": f"{r:.9g}"}, pos + s * h * z, quat, f"{name}_{end}")
+    else:
+        raise ValueError(f"geom type {t} of {name!r} has no URDF equivalent")
+
+
+def _add_inertial(link: ET.Element, m: mujoco.MjModel, b: int) -> None:
+    inertial = ET.SubElement(link, "inertial")
+    _origin(inertial, m.body_ipos[b], m.body_iquat[b])
+    ET.SubElement(inertial, "mass", value=f"{m.body_mass[b]:.9g}")
+    ixx, iyy, izz = m.body_inertia[b]
+    ET.SubElement(
+        inertial, "inertia", ixx=f"{ixx:.9g}", iyy=f"{iyy:.9g}", izz=f"{izz:.9g}", ixy="0", ixz="0", iyz="0"
+    )
+
+
+def export_urdf(model: mujoco.MjModel | None = None, root: str = "base") -> str:
+    """URDF text of the robot rooted at body ``root`` of ``model`` (default: the twin's scene)."""
+    m = model if model is not None else load_spec(SCENE_XML).compile()
+    robot = ET.Element("robot", name="robotino4")
+    root_id = m.body(root).id
+    for b in range(m.nbody):
+        if b != root_id and m.body_rootid[b] != root_id:
+            continue
+        link = ET.SubElement(robot, "link", name=m.body(b).name)
+        _add_inertial(link, m, b)
+        for g in range(m.body_geomadr[b], m.body_geomadr[b] + m.body_geomnum[b]):
+            _add_geom(link, m, g)
+        if b == root_id:
+            continue
+        parent = m.body(m.body_parentid[b]).name
+        if m.body_jntnum[b] == 0:
+            joint = ET.SubElement(robot, "joint", name=f"{m.body(b).name}_fixed", type="fixed")
+        else:
+            j = m.body_jntadr[b]
+            if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
+                raise ValueError(f"joint {m.joint(j).name!r}: only hinges below the root export to URDF")
+            joint = ET.SubElement(robot, "joint", name=m.joint(j).name, type="continuous")
+            ET.SubElement(joint, "axis", xyz=_fmt(m.jnt_axis[j]))
+            if m.dof_damping[m.jnt_dofadr[j]] > 0:
+                ET.SubElement(joint, "dynamics", damping=f"{m.dof_damping[m.jnt_dofadr[j]]:.9g}")
+        _origin(joint, m.body_pos[b], m.body_quat[b])
+        ET.SubElement(joint, "parent", link=parent)
+        ET.SubElement(joint, "child", link=m.body(b).name)
+    ET.indent(robot)
+    return (
+        '<?xml version="1.0"?>\n<!-- generated by twin.urdf from twin/assets/robotino4.xml -->\n'
+        + ET.tostring(robot, encoding="unicode")
+    )
