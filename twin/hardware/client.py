@@ -1,0 +1,511 @@
+"""A client for the Robotino 4 REST API that fails safe, behind the same `twin.robot.Robot` face as the twin.
+
+`RobotinoClient` keeps two background threads, each with its own ``requests.Session``:
+
+- the command loop resends the current twist set point to ``/data/omnidrive`` at `command_rate`
+  (20 Hz by default, at least 10 Hz, well inside the robot's 200 ms watchdog) and immediately on every new
+  set point;
+- the odometry loop polls ``/data/odometry`` at `odometry_rate` and keeps every valid reading
+  (`OdometrySample`: send and receive times, round-trip time, seq, pose).
+
+Every response is validated (`twin.hardware.protocol`): shape, finite numbers, seq never decreasing, and
+seq not frozen for longer than `stale_after`. On the first lost link (timeout, refused or dropped
+connection, HTTP error) or invalid answer the client records a `Fault` (kind, time, detail), stops
+commanding motion, sends one zero command best-effort and ends both loops; invalid data is never applied.
+After a fault `command` is ignored and `advance` raises `RobotFault`, so a control loop stops cleanly.
+
+Zero is also sent on `close` (context manager exit, including Ctrl-C) and at interpreter exit (atexit).
+A set point is held only while the caller keeps talking to the robot: when neither `command` nor `advance`
+was called for `hold` seconds (a stalled control loop), the command loop sends zero instead.
+
+Odometry frame: the first reading is taken as the robot's zero (the API has no reset) and mapped to
+`start_pose`; heading is unwrapped into a continuous angle.
+"""
+
+from __future__ import annotations
+
+import atexit
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import requests
+
+from twin import kinematics
+from twin._validate import finite_vector, positive
+from twin.errors import ConfigError, TwinError
+from twin.hardware import protocol
+from twin.hardware.protocol import OdometryReading, PowerReading, ProtocolError
+from twin.sim import Pose2D
+
+FAULT_KINDS = (
+    "timeout",
+    "connection",
+    "http_status",
+    "malformed",
+    "shape",
+    "not_finite",
+    "seq_regressed",
+    "stale",
+    "interrupted",
+)
+"""What a `Fault` can be: link faults (timeout, connection, http_status), invalid data (malformed,
+shape, not_finite, seq_regressed, stale) and a Ctrl-C while commanding (interrupted)."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    """What made the client stop commanding motion.
+
+    Attributes:
+        kind: One of `FAULT_KINDS`.
+        time: Client clock when it was seen in [s] (see `RobotinoClient.time`).
+        detail: Human-readable detail (endpoint, status, offending value).
+        endpoint: API path of the request that failed ("" if none).
+    """
+
+    kind: str
+    time: float
+    detail: str
+    endpoint: str = ""
+
+
+class RobotFault(TwinError):
+    """The link to the robot failed or it sent invalid data; motion commanding has stopped."""
+
+    def __init__(self, fault: Fault) -> None:
+        super().__init__(f"robot link fault ({fault.kind}) at t = {fault.time:.3f} s: {fault.detail}")
+        self.fault = fault
+
+
+@dataclass(frozen=True)
+class OdometrySample:
+    """One valid odometry reading as received.
+
+    Attributes:
+        t_send: Client clock when the request was sent in [s].
+        t_recv: Client clock when the answer arrived in [s].
+        rtt: Round-trip time in [s].
+        seq: The robot's sequence number.
+        raw: The reading exactly as the robot sent it.
+        pose: Pose in the client frame (first reading = `start_pose`, theta continuous) in [m, m, rad].
+        twist: The robot's local twist estimate in [m/s, m/s, rad/s].
+    """
+
+    t_send: float
+    t_recv: float
+    rtt: float
+    seq: int
+    raw: OdometryReading
+    pose: Pose2D
+    twist: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class CommandRecord:
+    """One omnidrive request: client times in [s], the twist sent, and whether it was acknowledged."""
+
+    t_send: float
+    rtt: float
+    twist: tuple[float, float, float]
+    ok: bool
+
+
+def _classify(e: requests.RequestException) -> str:
+    if isinstance(e, requests.Timeout):
+        return "timeout"
+    return "connection"
+
+
+class RobotinoClient:
+    """The real robot (or `twin serve`) behind `twin.robot.Robot`: command / advance / odometry / time / stop.
+
+    Args:
+        url: Base URL of the robot, e.g. ``http://192.168.0.1`` (port 80) or ``http://127.0.0.1:8080``.
+        sid: Client name sent as ``?sid=`` with every request.
+        timeout: Read timeout of each request in [s]; the connect timeout is half of it.
+        command_rate: Resend rate of the set point in [Hz], at least 10.
+        odometry_rate: Odometry polling rate in [Hz].
+        stale_after: Fault when seq has not increased for this long in [s].
+        hold: Send zero when neither command nor advance was called for this long in [s].
+        start_pose: Pose the first odometry reading is mapped to (x, y [m], theta [rad]).
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        sid: str = "twin",
+        timeout: float = 0.1,
+        command_rate: float = 20.0,
+        odometry_rate: float = 50.0,
+        stale_after: float = 0.5,
+        hold: float = 0.5,
+        start_pose: Pose2D | tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        if not isinstance(url, str) or not url.startswith(("http://", "https://")):
+            raise ConfigError(f"robot URL must start with http:// or https://, got {url!r}")
+        self.url = url.rstrip("/")
+        self.sid = str(sid)
+        self.timeout = positive("timeout", timeout)
+        if self.timeout >= protocol.WATCHDOG:
+            raise ConfigError(f"timeout must be < the robot's watchdog {protocol.WATCHDOG} s, got {timeout}")
+        self.command_rate = positive("command_rate", command_rate)
+        if self.command_rate < 10.0:
+            raise ConfigError(f"command_rate must be >= 10 Hz (watchdog 200 ms), got {command_rate}")
+        self.odometry_rate = positive("odometry_rate", odometry_rate)
+        self.stale_after = positive("stale_after", stale_after)
+        self.hold = positive("hold", hold)
+        sp = start_pose.as_array() if isinstance(start_pose, Pose2D) else start_pose
+        self.start_pose = Pose2D(*finite_vector("start_pose", sp, 3).tolist())
+
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._done = threading.Event()
+        self._setpoint = np.zeros(3)
+        self._hold_until = 0.0
+        self._faults: list[Fault] = []
+        self._samples: list[OdometrySample] = []
+        self._drained = 0
+        self._commands: list[CommandRecord] = []
+        self._threads: list[threading.Thread] = []
+        self._sync = requests.Session()
+        self._sync_lock = threading.Lock()
+        self._t0 = time.monotonic()
+        self._deadline = 0.0
+        self._first: OdometryReading | None = None
+        self._theta = 0.0
+        self._last_rot = 0.0
+        self._last_seq = -1
+        self._seq_time = 0.0
+        self._connected = False
+        self._closed = False
+
+    # ----------------------------------------------------------------------------------- lifecycle
+    def connect(self) -> RobotinoClient:
+        """Take the first odometry reading as zero and start the command and odometry loops.
+
+        Raises RobotFault when the robot does not answer with valid odometry.
+        """
+        if self._connected:
+            return self
+        self._t0 = time.monotonic()
+        self._deadline = 0.0
+        sample = self._poll_odometry(self._sync)
+        if sample is None:
+            raise RobotFault(self._faults[0])
+        self._connected = True
+        atexit.register(self.close)
+        self._threads = [
+            threading.Thread(target=self._command_loop, name="robotino-command", daemon=True),
+            threading.Thread(target=self._odometry_loop, name="robotino-odometry", daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+        return self
+
+    def close(self) -> None:
+        """Stop the loops and send zero (best effort); safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        with self._lock:
+            self._setpoint = np.zeros(3)
+        self._done.set()
+        self._wake.set()
+        for t in self._threads:
+            t.join(timeout=1.0)
+        if self._connected:
+            self._send_zero(self._sync)
+        self._sync.close()
+        atexit.unregister(self.close)
+
+    def __enter__(self) -> RobotinoClient:
+        return self.connect()
+
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        if exc_type is not None and issubclass(exc_type, KeyboardInterrupt):
+            self._fault("interrupted", "Ctrl-C", "")
+        self.close()
+
+    # ---------------------------------------------------------------------------------- Robot face
+    def command(self, twist: np.ndarray) -> None:
+        """Set the twist set point [m/s, m/s, rad/s]; ignored after a fault. Raises ConfigError unless it
+        is three finite numbers (nothing is sent then)."""
+        t = finite_vector("twist", twist, 3)
+        if self.fault is not None:
+            return
+        with self._lock:
+            self._setpoint = t
+            self._hold_until = self.time() + self.hold
+        self._wake.set()
+
+    def advance(self, duration: float) -> None:
+        """Wait in real time until ``duration`` [s] after the previous advance ended (drift-free cadence),
+        while the command loop keeps the watchdog fed. Raises RobotFault once a fault was seen."""
+        d = finite_vector("duration", [duration], 1)[0]
+        if d < 0:
+            raise ConfigError(f"duration must be >= 0 s, got {duration}")
+        self._check()
+        # late callers (a slow controller) return at once instead of piling up a backlog
+        self._deadline = max(self._deadline + d, self.time())
+        with self._lock:
+            self._hold_until = max(self._hold_until, self._deadline + self.hold)
+        while True:
+            remaining = self._deadline - self.time()
+            if remaining <= 0 or self._done.wait(min(remaining, 0.05)):
+                break
+            self._check()
+        self._check()
+
+    def odometry(self) -> Pose2D:
+        """The latest valid odometry pose in the client frame."""
+        with self._lock:
+            return self._samples[-1].pose if self._samples else self.start_pose
+
+    def time(self) -> float:
+        """Client clock in [s] since `connect` (monotonic)."""
+        return time.monotonic() - self._t0
+
+    @property
+    def epoch(self) -> float:
+        """``time.monotonic()`` at `connect`: client time ``t`` is monotonic time ``epoch + t``."""
+        return self._t0
+
+    def stop(self) -> None:
+        """Command zero now (best effort; never raises)."""
+        with self._lock:
+            self._setpoint = np.zeros(3)
+        try:
+            self._wake.set()
+            if self._connected and not self._threads_alive():
+                self._send_zero(self._sync)
+        except Exception:  # stop() must never raise
+            pass
+
+    # ------------------------------------------------------------------------------------- extras
+    @property
+    def fault(self) -> Fault | None:
+        """The first fault seen, or None while the link is healthy."""
+        with self._lock:
+            return self._faults[0] if self._faults else None
+
+    @property
+    def faults(self) -> list[Fault]:
+        """Every fault seen, in order."""
+        with self._lock:
+            return list(self._faults)
+
+    def samples(self) -> list[OdometrySample]:
+        """Every valid odometry reading received so far, in order."""
+        with self._lock:
+            return list(self._samples)
+
+    def drain_samples(self) -> list[OdometrySample]:
+        """The readings received since the previous call."""
+        with self._lock:
+            out = self._samples[self._drained :]
+            self._drained = len(self._samples)
+        return out
+
+    def commands_sent(self) -> list[CommandRecord]:
+        """Every omnidrive request made so far, in order."""
+        with self._lock:
+            return list(self._commands)
+
+    def latest(self) -> OdometrySample | None:
+        """The latest valid odometry reading, or None."""
+        with self._lock:
+            return self._samples[-1] if self._samples else None
+
+    def setpoint(self) -> np.ndarray:
+        """The set point the command loop is sending [m/s, m/s, rad/s]."""
+        with self._lock:
+            return self._setpoint.copy()
+
+    def bumper(self) -> bool:
+        """``/data/bumper``: True while pressed. Raises RobotFault on a failed or invalid answer."""
+        return self._get_sync(protocol.BUMPER, protocol.parse_bumper)
+
+    def distances(self) -> np.ndarray:
+        """``/data/distancesensorarray``: the nine readings (metres on the twin)."""
+        return self._get_sync(protocol.DISTANCES, protocol.parse_distances)
+
+    def power(self) -> PowerReading:
+        """``/data/powermanagement``: voltage [V], current [A] and the other fields."""
+        return self._get_sync(protocol.POWER, protocol.parse_power)
+
+    # ------------------------------------------------------------------------------------ internals
+    def _check(self) -> None:
+        f = self.fault
+        if f is not None:
+            raise RobotFault(f)
+
+    def _threads_alive(self) -> bool:
+        return any(t.is_alive() for t in self._threads)
+
+    def _fault(self, kind: str, detail: str, endpoint: str) -> None:
+        with self._lock:
+            self._faults.append(Fault(kind, self.time(), detail, endpoint))
+            self._setpoint = np.zeros(3)
+        self._done.set()
+        self._wake.set()
+
+    def _url(self, path: str) -> str:
+        return f"{self.url}{path}"
+
+    def _request(
+        self, session: requests.Session, method: str, path: str, **kw: Any
+    ) -> requests.Response | None:
+        """One request; on a link failure records the fault and returns None."""
+        try:
+            r = session.request(
+                method,
+                self._url(path),
+                params={"sid": self.sid},
+                timeout=(self.timeout / 2, self.timeout),
+                **kw,
+            )
+        except requests.RequestException as e:
+            self._fault(_classify(e), f"{method} {path}: {type(e).__name__}: {e}", path)
+            return None
+        if r.status_code >= 300:
+            self._fault("http_status", f"{method} {path}: HTTP {r.status_code} {r.text[:120]!r}", path)
+            return None
+        return r
+
+    def _get_sync(self, path: str, parse: Any) -> Any:
+        with self._sync_lock:
+            r = self._request(self._sync, "GET", path)
+        if r is None:
+            self._check()
+        try:
+            return parse(protocol.loads(r.content, path))
+        except ProtocolError as e:
+            self._fault(e.kind, f"GET {path}: {e}", path)
+            raise RobotFault(self.fault) from None
+
+    def _send(self, session: requests.Session, twist: np.ndarray) -> bool:
+        body = protocol.encode_twist(twist)
+        t_send = self.time()
+        r = self._request(
+            session, "POST", protocol.OMNIDRIVE, data=body, headers={"Content-Type": "application/json"}
+        )
+        rec = CommandRecord(t_send, self.time() - t_send, tuple(float(v) for v in twist), r is not None)
+        with self._lock:
+            self._commands.append(rec)
+        return r is not None
+
+    def _send_zero(self, session: requests.Session) -> None:
+        try:
+            body = protocol.encode_twist(np.zeros(3))
+            t_send = self.time()
+            r = session.post(
+                self._url(protocol.OMNIDRIVE),
+                params={"sid": self.sid},
+                data=body,
+                headers={"Content-Type": "application/json"},
+                timeout=(self.timeout / 2, self.timeout),
+            )
+            ok = r.status_code < 300
+        except requests.RequestException:
+            ok = False
+        with self._lock:
+            self._commands.append(CommandRecord(t_send, self.time() - t_send, (0.0, 0.0, 0.0), ok))
+
+    def _command_loop(self) -> None:
+        session = requests.Session()
+        period = 1.0 / self.command_rate
+        try:
+            while not self._done.is_set():
+                with self._lock:
+                    sp = self._setpoint.copy()
+                    expired = self.time() > self._hold_until
+                if expired:
+                    sp = np.zeros(3)
+                if not self._send(session, sp):
+                    break
+                self._wake.wait(period)
+                self._wake.clear()
+            # a fault or close: stop the robot before leaving
+            self._send_zero(session)
+        finally:
+            session.close()
+
+    def _odometry_loop(self) -> None:
+        session = requests.Session()
+        period = 1.0 / self.odometry_rate
+        next_t = self.time()
+        try:
+            while not self._done.is_set():
+                if self._poll_odometry(session) is None:
+                    break
+                next_t += period
+                wait = next_t - self.time()
+                if wait < 0:
+                    next_t = self.time()
+                elif self._done.wait(wait):
+                    break
+        finally:
+            session.close()
+
+    def _poll_odometry(self, session: requests.Session) -> OdometrySample | None:
+        t_send = self.time()
+        r = self._request(session, "GET", protocol.ODOMETRY)
+        t_recv = self.time()
+        if r is None:
+            return None
+        try:
+            reading = protocol.parse_odometry(protocol.loads(r.content, protocol.ODOMETRY))
+        except ProtocolError as e:
+            self._fault(e.kind, f"GET {protocol.ODOMETRY}: {e}", protocol.ODOMETRY)
+            return None
+        if reading.seq < self._last_seq:
+            self._fault(
+                "seq_regressed",
+                f"odometry seq went back from {self._last_seq} to {reading.seq}",
+                protocol.ODOMETRY,
+            )
+            return None
+        if reading.seq > self._last_seq:
+            self._seq_time = t_recv
+        elif t_recv - self._seq_time > self.stale_after:
+            self._fault(
+                "stale",
+                f"odometry seq frozen at {reading.seq} for {t_recv - self._seq_time:.3f} s "
+                f"(limit {self.stale_after} s)",
+                protocol.ODOMETRY,
+            )
+            return None
+        self._last_seq = reading.seq
+        sample = OdometrySample(
+            t_send,
+            t_recv,
+            t_recv - t_send,
+            reading.seq,
+            reading,
+            self._to_frame(reading),
+            (reading.vx, reading.vy, reading.omega),
+        )
+        with self._lock:
+            self._samples.append(sample)
+        return sample
+
+    def _to_frame(self, r: OdometryReading) -> Pose2D:
+        if self._first is None:
+            self._first = r
+            self._theta = 0.0
+            self._last_rot = r.rot
+        else:
+            self._theta += float(kinematics.wrap_angle(r.rot - self._last_rot))
+            self._last_rot = r.rot
+        f = self._first
+        c0, s0 = math.cos(f.rot), math.sin(f.rot)
+        dx, dy = r.x - f.x, r.y - f.y
+        lx, ly = c0 * dx + s0 * dy, -s0 * dx + c0 * dy
+        sp = self.start_pose
+        c, s = math.cos(sp.theta), math.sin(sp.theta)
+        return Pose2D(sp.x + c * lx - s * ly, sp.y + s * lx + c * ly, sp.theta + self._theta)
