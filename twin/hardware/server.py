@@ -28,6 +28,7 @@ import json
 import math
 import threading
 import time
+from collections import deque
 from dataclasses import asdict, dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
@@ -44,6 +45,9 @@ from twin.sim import Perturbation, Pose2D, Twin
 
 MAX_BODY = 4096
 """Largest request body accepted in [bytes]; an omnidrive command is a few dozen."""
+
+HISTORY = 2000
+"""Published states kept for `TwinServer.history` (20 s at the default 10 ms period)."""
 
 RESYNC_LAG = 1.0
 """When the physics falls this far behind the wall clock in [s] (process suspended), it stops catching up
@@ -69,6 +73,8 @@ class ServedState:
         seq: Physics step count since start (the odometry's seq).
         sim_time: Simulated time in [s].
         wall_time: ``time.perf_counter()`` when this state was published, in [s].
+        due_time: ``time.perf_counter()`` at which this state was due in real time (the end of the step;
+            ``wall_time - due_time`` is the lag), in [s].
         odometry: Robot-style odometry ``[x, y, rot, vx, vy, omega]`` (rot wrapped) in
             [m, m, rad, m/s, m/s, rad/s].
         truth: Ground-truth pose ``[x, y, theta]`` (theta continuous) in [m, m, rad].
@@ -81,6 +87,7 @@ class ServedState:
     seq: int
     sim_time: float
     wall_time: float
+    due_time: float
     odometry: tuple[float, ...]
     truth: tuple[float, float, float]
     twist: tuple[float, float, float]
@@ -201,6 +208,7 @@ class TwinServer:
         self._truth_theta = self.twin.pose().theta
         self._t0 = time.perf_counter()
         self._state = self._snapshot(np.zeros(3), self._t0)
+        self._history: deque[ServedState] = deque(maxlen=HISTORY)
         try:
             self._http = ThreadingHTTPServer((host, int(port)), _make_handler(self))
         except OSError as e:
@@ -221,6 +229,7 @@ class TwinServer:
             return self
         self._t0 = time.perf_counter()
         self._state = self._snapshot(np.zeros(3), self._t0)
+        self._history.append(self._state)
         physics = threading.Thread(target=self._physics, name="twin-physics", daemon=True)
         http = threading.Thread(
             target=self._http.serve_forever, kwargs={"poll_interval": 0.05}, name="twin-http", daemon=True
@@ -249,6 +258,16 @@ class TwinServer:
     def state(self) -> ServedState:
         """The latest published state of the served twin."""
         return self._state
+
+    @property
+    def last_command_time(self) -> float:
+        """``time.perf_counter()`` when the last valid omnidrive command arrived, in [s] (-inf if none)."""
+        with self._lock:
+            return self._last_command
+
+    def history(self) -> list[ServedState]:
+        """The last `HISTORY` published states, oldest first."""
+        return list(self._history)
 
     def stats(self) -> RealTimeStats:
         """Real-time keeping and request counters so far."""
@@ -287,7 +306,7 @@ class TwinServer:
             self._counts[key] += 1
 
     # ------------------------------------------------------------------------------------ physics
-    def _snapshot(self, command: np.ndarray, wall: float) -> ServedState:
+    def _snapshot(self, command: np.ndarray, wall: float, due: float | None = None) -> ServedState:
         tw = self.twin
         odo = tw.odometry()
         ot = tw.odometry_twist()
@@ -296,6 +315,7 @@ class TwinServer:
             seq=self._seq,
             sim_time=tw.time,
             wall_time=wall,
+            due_time=wall if due is None else due,
             odometry=(odo.x, odo.y, float(kinematics.wrap_angle(odo.theta)), *map(float, ot)),
             truth=(p.x, p.y, float(self._truth_theta)),
             twist=tuple(float(v) for v in tw.twist()),
@@ -319,7 +339,8 @@ class TwinServer:
             now = time.perf_counter()
             with self._lock:
                 cmd = self._setpoint.copy()
-                fresh = now - self._last_command <= self.watchdog
+                # judged at the due time: the stop comes within (watchdog, watchdog + dt] of the last command
+                fresh = due - self._last_command <= self.watchdog
             if not fresh:
                 if not stopped and np.any(cmd != 0.0):
                     self._watchdog_stops += 1
@@ -334,7 +355,8 @@ class TwinServer:
             self._seq += 1
             k += 1
             done = time.perf_counter()
-            self._state = self._snapshot(cmd, done)
+            self._state = self._snapshot(cmd, done, due)
+            self._history.append(self._state)
             lag = done - due
             self._lag["lag"] = lag
             self._lag["max"] = max(self._lag["max"], lag)
