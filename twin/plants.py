@@ -1,0 +1,309 @@
+"""Plants the control stack can drive, and `TwinRobot`: a simulated plant + wheel PID behind the Robot face.
+
+Plants (the ``--plant`` switch):
+    twin       the physical MuJoCo twin (`twin.sim.Twin`): rollers, contacts, friction, motor torque limits.
+    kinematic  the paper's MATLAB plant (§3.2): the kinematics of Eqs. 1-10 driven by the identified
+               first-order motors K/(τs + 1), K = 1, τ = 0.05 s. The motors are integrated exactly for a
+               set point held over each period; the pose by exact arcs over 2 ms sub-steps.
+
+Both offer the same wheel-level interface (`WheelPlant`): wheel speed set points in, pose, wheel speeds,
+wheel angles and robot-style odometry out. `TwinRobot` adds the wheel-speed PID and J in front, so the
+stack above it sees one `twin.robot.Robot` whether the plant is simulated or (elsewhere) real.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from twin import kinematics
+from twin._validate import choice, finite_vector, multiple_of, non_negative, positive
+from twin.control.pid import PIDGains, WheelPID
+from twin.params import ROBOTINO4, RobotParams
+from twin.sim import Pose2D, Twin
+
+PLANTS = ("twin", "kinematic")
+
+
+@runtime_checkable
+class WheelPlant(Protocol):
+    """A simulated robot at wheel level (implemented by `twin.sim.Twin` and `KinematicPlant`)."""
+
+    params: RobotParams
+    control_period: float
+    wheel_speed_limit: float
+
+    @property
+    def time(self) -> float: ...
+    def reset(self, pose: Pose2D | tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None: ...
+    def step(self, wheel_speeds: np.ndarray) -> None: ...
+    def pose(self) -> Pose2D: ...
+    def wheel_speeds(self) -> np.ndarray: ...
+    def wheel_angles(self) -> np.ndarray: ...
+    def odometry(self) -> Pose2D: ...
+    def distances(self) -> np.ndarray: ...
+    def bumper(self) -> bool: ...
+    def warnings(self) -> dict[str, int]: ...
+
+
+def _arc(pose: np.ndarray, d: np.ndarray) -> None:
+    """Advance ``pose`` in place by a local displacement ``d`` (dx, dy [m], dθ [rad]) along an arc."""
+    dx, dy, dth = d
+    if abs(dth) > 1e-9:
+        s, c = math.sin(dth), math.cos(dth)
+        lx = (dx * s - dy * (1.0 - c)) / dth
+        ly = (dx * (1.0 - c) + dy * s) / dth
+    else:
+        lx, ly = dx, dy
+    ct, st = math.cos(pose[2]), math.sin(pose[2])
+    pose += (ct * lx - st * ly, st * lx + ct * ly, dth)
+
+
+class KinematicPlant:
+    """The paper's plant: kinematics + identified first-order motors, no physics.
+
+    Args:
+        params: Robot parameters (geometry, wheel speed limit, odometry radius).
+        control_period: Period a set point is held for in [s]; multiple of ``params.timestep``.
+        motor_gain: K of the motor + embedded controller response [-] (paper: 1).
+        motor_tau: τ of that response in [s] (paper: 0.05).
+        wheel_radius: Radius the wheels roll on in [m]; defaults to the envelope radius the commands use.
+    """
+
+    def __init__(
+        self,
+        params: RobotParams = ROBOTINO4,
+        *,
+        control_period: float = 0.01,
+        motor_gain: float = 1.0,
+        motor_tau: float = ROBOTINO4.motor_response_time,
+        wheel_radius: float | None = None,
+    ) -> None:
+        self.params = params
+        self.timestep = params.timestep
+        positive("control_period", control_period)
+        self.n_substeps = multiple_of("control_period", control_period, self.timestep, "timestep")
+        self.control_period = self.n_substeps * self.timestep
+        self.motor_gain = positive("motor_gain", motor_gain)
+        self.motor_tau = non_negative("motor_tau", motor_tau)
+        self.wheel_radius = positive("wheel_radius", wheel_radius or params.wheel_radius)
+        self.wheel_speed_limit = params.wheel_speed_limit
+        self._j_inv = kinematics.jacobian_inverse(params)
+        self._a = math.exp(-self.timestep / self.motor_tau) if self.motor_tau > 0 else 0.0
+        # wheel turn over one sub-step per unit of (speed - gain * set point), exact for the first-order lag
+        self._b = self.motor_tau * (1.0 - self._a) if self.motor_tau > 0 else 0.0
+        self.reset()
+
+    def reset(self, pose: Pose2D | tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        """At rest at ``pose`` (x, y [m], θ [rad]); odometry restarts there."""
+        p = finite_vector("pose", pose.as_array() if isinstance(pose, Pose2D) else pose, 3)
+        self._pose = p.copy()
+        self._odom = p.copy()
+        self._w = np.zeros(3)
+        self._angles = np.zeros(3)
+        self._command = np.zeros(3)
+        self._t = 0.0
+        self._steps = 0
+        self._distance = 0.0
+
+    @property
+    def time(self) -> float:
+        """Simulated time in [s]."""
+        return self._t
+
+    def step(self, wheel_speeds: np.ndarray) -> None:
+        """Hold wheel speed set points [rad/s] (limited to the motor limit) for one control period."""
+        cmd = np.clip(
+            finite_vector("wheel_speeds", wheel_speeds, 3), -self.wheel_speed_limit, self.wheel_speed_limit
+        )
+        self._command = cmd
+        target = self.motor_gain * cmd
+        r_true, r_odo = self.wheel_radius, self.params.odometry_wheel_radius
+        x0, y0 = self._pose[0], self._pose[1]
+        for _ in range(self.n_substeps):
+            dphi = target * self.timestep + (self._w - target) * self._b
+            self._w = target + (self._w - target) * self._a
+            self._angles += dphi
+            _arc(self._pose, self._j_inv @ (dphi * r_true))
+            _arc(self._odom, self._j_inv @ (dphi * r_odo))
+        self._distance += math.hypot(self._pose[0] - x0, self._pose[1] - y0)
+        self._steps += 1
+        self._t = self._steps * self.control_period
+
+    def pose(self) -> Pose2D:
+        """Ground-truth pose, θ wrapped to (-π, π] like the twin's."""
+        return Pose2D(float(self._pose[0]), float(self._pose[1]), float(kinematics.wrap_angle(self._pose[2])))
+
+    def twist(self) -> np.ndarray:
+        """Local twist [m/s, m/s, rad/s] from the current wheel speeds."""
+        return self._j_inv @ (self._w * self.wheel_radius)
+
+    def wheel_speeds(self) -> np.ndarray:
+        """Wheel speeds [rad/s]."""
+        return self._w.copy()
+
+    def wheel_angles(self) -> np.ndarray:
+        """Wheel angles [rad]."""
+        return self._angles.copy()
+
+    def wheel_command(self) -> np.ndarray:
+        """Set points of the last step after limiting [rad/s]."""
+        return self._command.copy()
+
+    def odometry(self) -> Pose2D:
+        """Dead reckoning from the wheel angles with the nominal odometry radius."""
+        return Pose2D(float(self._odom[0]), float(self._odom[1]), float(self._odom[2]))
+
+    def distances(self) -> np.ndarray:
+        """No world to see: every IR sensor reads its maximum range [m] (nothing seen)."""
+        return np.full(len(self.params.distance_sensor_angles_deg), self.params.distance_sensor_range[1])
+
+    def bumper(self) -> bool:
+        """Nothing to bump into."""
+        return False
+
+    def distance_travelled(self) -> float:
+        """Path length since reset [m] (sampled every control period)."""
+        return self._distance
+
+    def warnings(self) -> dict[str, int]:
+        """No solver, no warnings."""
+        return {}
+
+
+def make_plant(name: str, control_period: float, params: RobotParams = ROBOTINO4) -> WheelPlant:
+    """The plant called ``name`` (one of `PLANTS`) stepping at ``control_period`` [s]."""
+    choice("plant", name, PLANTS)
+    if name == "twin":
+        return Twin(params, control_period=control_period)
+    return KinematicPlant(params, control_period=control_period)
+
+
+class TwinRobot:
+    """A simulated plant with J and the wheel-speed PID in front: the `twin.robot.Robot` face of the twin.
+
+    ``command(twist)`` sets the wheel speed references ``J twist / r`` (r the envelope radius), scaled down
+    uniformly if a wheel would exceed its limit; ``advance(duration)`` runs the PID every ``pid.period``
+    on the measured wheel speeds and steps the plant in between.
+
+    Args:
+        plant: The simulated robot at wheel level (`Twin` or `KinematicPlant`).
+        pid: The wheel-speed loops; its period must be a multiple of the plant's control period.
+    """
+
+    def __init__(self, plant: WheelPlant, pid: WheelPID | None = None) -> None:
+        self.plant = plant
+        self.params = plant.params
+        self.pid = pid or WheelPID(0.05, limit=plant.wheel_speed_limit)
+        self.steps_per_pid = multiple_of(
+            "pid_period", self.pid.period, plant.control_period, "control_period"
+        )
+        self._w_ref = np.zeros(3)
+        self._w_set = np.zeros(3)
+        self._twist = np.zeros(3)
+        self._phase = 0
+        self.limited_commands = 0
+        self.timing = {"physics": 0.0, "pid": 0.0}
+
+    # ------------------------------------------------------------------------------------ Robot face
+    def reset(self, pose: Pose2D | tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        """Plant at rest at ``pose``; PID and references cleared."""
+        self.plant.reset(pose)
+        self.pid.reset()
+        self._w_ref = np.zeros(3)
+        self._w_set = np.zeros(3)
+        self._twist = np.zeros(3)
+        self._phase = 0
+
+    def command(self, twist: np.ndarray) -> None:
+        """Local twist set point [m/s, m/s, rad/s], held until the next command."""
+        tw = finite_vector("twist", twist, 3)
+        w = kinematics.twist_to_wheel_speeds(tw, self.params)
+        peak = float(np.max(np.abs(w)))
+        lim = self.plant.wheel_speed_limit
+        if peak > lim:
+            w *= lim / peak
+            self.limited_commands += 1
+        self._twist = tw
+        self._w_ref = w
+
+    def set_wheel_reference(self, wheel_speeds: np.ndarray) -> None:
+        """Wheel speed references [rad/s] directly (bypasses J; for identification)."""
+        self._w_ref = finite_vector("wheel speed reference", wheel_speeds, 3)
+
+    def advance(self, duration: float) -> None:
+        """Simulate ``duration`` [s] (a multiple of the plant's control period) under the current command."""
+        n = (
+            0
+            if duration == 0
+            else multiple_of("duration", duration, self.plant.control_period, "control_period")
+        )
+        pc = _time.perf_counter
+        for _ in range(n):
+            if self._phase == 0:
+                t0 = pc()
+                self._w_set = self.pid.update(self._w_ref, self.plant.wheel_speeds())
+                self.timing["pid"] += pc() - t0
+            t0 = pc()
+            self.plant.step(self._w_set)
+            self.timing["physics"] += pc() - t0
+            self._phase = (self._phase + 1) % self.steps_per_pid
+
+    def odometry(self) -> Pose2D:
+        """The robot-style odometry pose."""
+        return self.plant.odometry()
+
+    def time(self) -> float:
+        """Simulated time since reset in [s]."""
+        return self.plant.time
+
+    def stop(self) -> None:
+        """Zero twist set point (never raises)."""
+        self._twist = np.zeros(3)
+        self._w_ref = np.zeros(3)
+
+    # ------------------------------------------------------------------------ what a simulation adds
+    def truth(self) -> Pose2D:
+        """Ground-truth pose."""
+        return self.plant.pose()
+
+    def wheel_reference(self) -> np.ndarray:
+        """Wheel speed references [rad/s] the PID tracks (J twist / r)."""
+        return self._w_ref.copy()
+
+    def wheel_set_point(self) -> np.ndarray:
+        """The PID's output, the set points sent to the motors [rad/s]."""
+        return self._w_set.copy()
+
+    def telemetry(self) -> dict[str, float]:
+        """Everything a run log records about the robot now, by `twin.runlog` column name."""
+        row: dict[str, float] = {}
+        p, o = self.plant.pose(), self.plant.odometry()
+        row.update(x_true=p.x, y_true=p.y, theta_true=p.theta, x_odom=o.x, y_odom=o.y, theta_odom=o.theta)
+        ref, meas, ang = self._w_ref, self.plant.wheel_speeds(), self.plant.wheel_angles()
+        for i in range(3):
+            row[f"w{i + 1}_ref"] = float(ref[i])
+            row[f"w{i + 1}_meas"] = float(meas[i])
+            row[f"w{i + 1}_set"] = float(self._w_set[i])
+            row[f"wheel{i + 1}_angle"] = float(ang[i])
+        for i, d in enumerate(self.plant.distances()):
+            row[f"ir{i + 1}"] = float(d)
+        row["bumper"] = float(self.plant.bumper())
+        return row
+
+
+def make_robot(
+    plant: str = "twin",
+    *,
+    pid_period: float = 0.05,
+    control_period: float | None = None,
+    gains: PIDGains | None = None,
+    params: RobotParams = ROBOTINO4,
+) -> TwinRobot:
+    """A `TwinRobot` on the plant called ``plant``; the plant steps every ``control_period`` [s]
+    (default: once per PID period, which must be a multiple of it)."""
+    p = make_plant(plant, control_period or pid_period, params)
+    return TwinRobot(p, WheelPID(pid_period, gains, limit=p.wheel_speed_limit))
