@@ -78,6 +78,8 @@ class MPCConfig:
         x_max: Upper position bounds (x, y) in [m], each > x_min.
         fallback_steps: MPC steps the shifted previous plan may be used after failed solves (>= 0).
         lpv_schedule: Where the LPV-MPC evaluates B(θ) in each step: "midpoint" or "start".
+        actuator_tau: Time constant in [s] of a first-order lag from command to motion that the prediction
+            accounts for (>= 0; 0 = the paper's pure kinematic model, see :mod:`twin.control.qp`).
         eps_abs: OSQP absolute tolerance (> 0).
         eps_rel: OSQP relative tolerance (>= 0).
         max_iter: OSQP iteration limit (>= 1).
@@ -98,6 +100,7 @@ class MPCConfig:
     x_max: tuple[float, float] = (5.0, 2.0)
     fallback_steps: int = 3
     lpv_schedule: str = "midpoint"
+    actuator_tau: float = 0.0
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
     max_iter: int = 4000
@@ -145,6 +148,7 @@ class MPCConfig:
             raise ConfigError(f"MPCConfig.fallback_steps must be an integer >= 0, got {fb!r}")
         put("fallback_steps", int(fb))
         put("lpv_schedule", choice("MPCConfig.lpv_schedule", self.lpv_schedule, LPV_SCHEDULES))
+        put("actuator_tau", non_negative("MPCConfig.actuator_tau [s]", self.actuator_tau))
         put("eps_abs", positive("MPCConfig.eps_abs", self.eps_abs))
         put("eps_rel", non_negative("MPCConfig.eps_rel", self.eps_rel))
         put("max_iter", positive_int("MPCConfig.max_iter", self.max_iter))
@@ -340,8 +344,8 @@ class _MPC:
             return self._fallback(self._last_x0, u_prev, "non-finite estimate or reference", 0, t0)
         self._last_x0 = x0
         ref = unwrap_reference(float(x0[2]), x_ref)
-        theta, omega = self._schedule(x0, ref, u_prev)
-        lo, hi = self.structure.bounds(x0, u_prev, omega)
+        theta, omega, theta_prev = self._schedule(x0, ref, u_prev)
+        lo, hi = self.structure.bounds(x0, u_prev, omega, theta_prev)
         q = self.structure.linear_cost(ref)
         ax = None if theta is None else self.structure.b_values(theta)
         z, status, status_val, iters = self._solver.solve(q, lo, hi, ax)
@@ -375,8 +379,8 @@ class _MPC:
 
     def _schedule(
         self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray
-    ) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """``(θ schedule (Hp,) or None to keep A, pinned ω (Hp,) or None)``."""
+    ) -> tuple[np.ndarray | None, np.ndarray | None, float]:
+        """``(θ schedule (Hp,) or None to keep A, pinned ω (Hp,) or None, θ of the u_prev lag term)``."""
         raise NotImplementedError
 
     def _clip_applied(self, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
@@ -417,15 +421,19 @@ class LPVMPC(_MPC):
     name = "lpv"
     track_theta = True
 
-    def _schedule(self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, None]:
-        ts = self.config.ts
+    def _schedule(
+        self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray
+    ) -> tuple[np.ndarray, None, float]:
         if self._last_u_plan is None:
             nodes = np.concatenate(([x0[2]], ref[:, 2]))
         else:
-            w = np.concatenate((self._last_u_plan[1:, 2], self._last_u_plan[-1:, 2]))
-            nodes = x0[2] + ts * np.concatenate(([0.0], np.cumsum(w)))
+            # The previous plan's ω shifted by one step, rolled from the current θ with the same model.
+            w = np.concatenate(([u_prev[2]], self._last_u_plan[1:, 2], self._last_u_plan[-1:, 2]))
+            lag = self.structure.lag
+            dtheta = (self.config.ts - lag) * w[1:] + lag * w[:-1]
+            nodes = x0[2] + np.concatenate(([0.0], np.cumsum(dtheta)))
         theta = 0.5 * (nodes[:-1] + nodes[1:]) if self._midpoint else nodes[:-1]
-        return theta, None
+        return theta, None, float(x0[2])
 
 
 class NominalMPC(_MPC):
@@ -439,7 +447,7 @@ class NominalMPC(_MPC):
 
     def _schedule(
         self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray
-    ) -> tuple[np.ndarray | None, np.ndarray]:
+    ) -> tuple[np.ndarray | None, np.ndarray, float]:
         hp = self.config.horizon
         theta = None
         if self.theta0 is None:
@@ -449,7 +457,7 @@ class NominalMPC(_MPC):
         omega = np.zeros(hp)
         if u_prev[2] != 0.0:
             omega = _toward_zero(np.array([0.0, 0.0, u_prev[2]]), self._du_min, self._du_max, hp)[:, 2]
-        return theta, omega
+        return theta, omega, self.theta0
 
 
 def make_mpc(name: str, config: MPCConfig) -> NominalMPC | LPVMPC:

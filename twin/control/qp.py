@@ -21,10 +21,17 @@ Constraint rows ``m = 11 Hp``, in this order:
 nonzero of ``A`` even where its value is 0 (θ = 0 gives sin θ = 0, which scipy would drop), so a new
 schedule only changes ``A``'s values: :meth:`QPStructure.a_values` gives them in OSQP's CSC order for
 ``OSQP.update(Ax=…)``.
+
+Actuator lag (optional, ``MPCConfig.actuator_tau`` = τ > 0, beyond the paper): when the robot reaches a
+commanded twist through a first-order lag, a step's motion is ``(Ts - β) u(i) + β u(i-1)`` instead of
+``Ts u(i)``, with ``β = τ (1 - e^(-Ts/τ))`` (exact for τ ≪ Ts, where the twist settles within a step). The
+dynamics rows then also hold ``-β B(θ_i)`` blocks on u(i-1), and ``β B u_prev`` moves into the first rows'
+bounds. With τ = 0 (default) the model is the paper's Eq. 11.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -145,6 +152,7 @@ class QPStructure:
             q_diag[2] = 0.0
         self.q_diag = q_diag
         self.ts = float(config.ts)
+        self.lag = lag_share(config.ts, config.actuator_tau)
 
         p_diag = 2.0 * np.concatenate([np.tile(q_diag, hp), np.tile(np.array(config.r, dtype=float), hp)])
         # Keep the whole diagonal structural (also zero weights) so P's pattern never depends on Q, R.
@@ -155,6 +163,7 @@ class QPStructure:
         cols: list[int] = []
         vals: list[float] = []
         b_ids = np.empty((hp, len(_B_ENTRIES)), dtype=np.int64)
+        lag_ids = np.empty((hp - 1 if self.lag > 0.0 else 0, len(_B_ENTRIES)), dtype=np.int64)
 
         def add(r: int, c: int, v: float) -> int:
             rows.append(r)
@@ -176,6 +185,8 @@ class QPStructure:
                     add(dyn0 + NX * i + j, NX * (i - 1) + j, -1.0)  # -x(i)
             for e, (r, c, *_rest) in enumerate(_B_ENTRIES):
                 b_ids[i, e] = add(dyn0 + NX * i + r, ustart + NU * i + c, 1.0)  # placeholder, see a_values
+                if self.lag > 0.0 and i > 0:
+                    lag_ids[i - 1, e] = add(dyn0 + NX * i + r, ustart + NU * (i - 1) + c, 1.0)
             for j in range(NU):
                 add(inp0 + NU * i + j, ustart + NU * i + j, 1.0)
                 add(inc0 + NU * i + j, ustart + NU * i + j, 1.0)
@@ -194,10 +205,11 @@ class QPStructure:
         position[pattern.data.astype(np.int64) - 1] = np.arange(pattern.nnz)
         self._base_values = np.empty(pattern.nnz)
         self._base_values[position] = vals
-        self.b_index = position[b_ids].reshape(-1)  # CSC positions of the B entries, (Hp·5,)
+        # CSC positions of the B entries of u(i), then of u(i-1) (lag model only): (Hp·5 [+ (Hp-1)·5],)
+        self.b_index = np.concatenate([position[b_ids].reshape(-1), position[lag_ids].reshape(-1)])
         self._A = pattern
         coef = np.array([e[2:] for e in _B_ENTRIES])  # (5, 3): cos, sin, const coefficients
-        self._b_cos, self._b_sin, self._b_const = (self.ts * coef[:, k] for k in range(3))
+        self._coef = coef
 
         # Constant parts of the bounds.
         lo = np.zeros(lay.m)
@@ -215,7 +227,11 @@ class QPStructure:
     def b_values(self, theta: np.ndarray) -> np.ndarray:
         """Values of the ``-Ts B(θ_i)`` entries for the schedule ``theta`` (Hp,) in [rad], (Hp·5,)."""
         th = np.asarray(theta, dtype=float)[:, None]
-        return (np.cos(th) * self._b_cos + np.sin(th) * self._b_sin + self._b_const).reshape(-1)
+        block = np.cos(th) * self._coef[:, 0] + np.sin(th) * self._coef[:, 1] + self._coef[:, 2]
+        main = (self.ts - self.lag) * block.reshape(-1)
+        if self.lag == 0.0:
+            return main
+        return np.concatenate([main, self.lag * block[1:].reshape(-1)])
 
     def a_values(self, theta: np.ndarray) -> np.ndarray:
         """All of ``A``'s values (CSC order) for the schedule ``theta`` (Hp,) in [rad]."""
@@ -236,15 +252,25 @@ class QPStructure:
         return q
 
     def bounds(
-        self, x0: np.ndarray, u_prev: np.ndarray, omega: np.ndarray | None = None
+        self,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        omega: np.ndarray | None = None,
+        theta_prev: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(l, u)`` for the state ``x0`` (3,), last applied command ``u_prev`` (3,) and, when given, the
-        ω values (Hp,) in [rad/s] that pin the input's ω component (the nominal MPC)."""
+        ω values (Hp,) in [rad/s] that pin the input's ω component (the nominal MPC). With the lag model
+        the motion still owed to ``u_prev`` enters the first dynamics rows at B(``theta_prev``) [rad]
+        (default ``x0[2]``)."""
         lo = self._lo.copy()
         hi = self._hi.copy()
         lay = self.layout
-        lo[0:NX] = x0
-        hi[0:NX] = x0
+        start = x0
+        if self.lag > 0.0:
+            th = float(x0[2]) if theta_prev is None else float(theta_prev)
+            start = x0 + self.lag * (rotation(th) @ u_prev)
+        lo[0:NX] = start
+        hi[0:NX] = start
         inc = lay.increment_rows.start
         lo[inc : inc + NU] += u_prev
         hi[inc : inc + NU] += u_prev
@@ -253,6 +279,12 @@ class QPStructure:
             lo[w : w + NU * lay.horizon : NU] = omega
             hi[w : w + NU * lay.horizon : NU] = omega
         return lo, hi
+
+
+def lag_share(ts: float, tau: float) -> float:
+    """β = τ (1 - e^(-Ts/τ)) in [s]: the part of a step's duration ``ts`` [s] still driven by the previous
+    command under a first-order lag of time constant ``tau`` [s] (0 for no lag)."""
+    return 0.0 if tau <= 0.0 else tau * (1.0 - math.exp(-ts / tau))
 
 
 def unwrap_reference(theta0: float, x_ref: np.ndarray) -> np.ndarray:
@@ -280,6 +312,7 @@ def build_qp(
     *,
     track_theta: bool = True,
     omega: np.ndarray | None = None,
+    theta_prev: float | None = None,
 ) -> QP:
     """The QP of one MPC step (pure function: no solver involved).
 
@@ -291,11 +324,12 @@ def build_qp(
         theta_schedule: Orientation θ_i [rad] at which ``B(θ_i)`` of step i = 0..Hp-1 is evaluated, (Hp,).
         track_theta: Weight the orientation error (LPV) or not (nominal).
         omega: When given (Hp,), pins u(i)'s ω to these values in [rad/s] (nominal: 0 or a ramp to 0).
+        theta_prev: Orientation [rad] at which the lag model's ``u_prev`` term acts (default ``x0[2]``).
     """
     structure = QPStructure(config, track_theta=track_theta)
     x0 = np.asarray(x0, dtype=float)
     ref = unwrap_reference(float(x0[2]), x_ref)
-    lo, hi = structure.bounds(x0, np.asarray(u_prev, dtype=float), omega)
+    lo, hi = structure.bounds(x0, np.asarray(u_prev, dtype=float), omega, theta_prev)
     P = structure.P
     return QP(
         P=P,
