@@ -102,9 +102,8 @@ def test_rrd_values_are_the_logs_values(run):
     _, w = read_scalars(outputs["run.rrd"], "/plots/wheel1/measured")
     np.testing.assert_array_equal(w, cols["w1_meas"])
     _, e = read_scalars(outputs["run.rrd"], "/plots/error/theta")
-    expected = np.arctan2(
-        np.sin(cols["theta_ref"] - cols["theta_true"]), np.cos(cols["theta_ref"] - cols["theta_true"])
-    )
+    d_theta = cols["theta_true"] - cols["theta_ref"]
+    expected = np.arctan2(np.sin(d_theta), np.cos(d_theta))
     np.testing.assert_allclose(e, expected, atol=1e-12)
     _, st = read_scalars(outputs["run.rrd"], "/plots/mpc/solve_time")
     np.testing.assert_allclose(st, cols["solve_time"][np.isfinite(cols["solve_time"])] * 1e3, rtol=1e-12)

@@ -134,12 +134,15 @@ def wheel_speeds(log: RunLog, path: Path) -> Path | None:
 
 
 def tracking_error(log: RunLog) -> tuple[str, np.ndarray] | None:
-    """``(kind, (N, 3) reference - actual)`` with θ wrapped to (-π, π]; None without a reference."""
+    """``(kind, (N, 3) actual - reference)`` with θ wrapped to (-π, π]; None without a reference.
+
+    The sign is ``twin.loop``'s ``err_*`` columns'; "actual" is truth, else the estimate, else odometry.
+    """
     poses = _poses(log)
     actual = next((k for k in _ACTUAL if k in poses), None)
     if "ref" not in poses or actual is None:
         return None
-    e = poses["ref"] - poses[actual]
+    e = poses[actual] - poses["ref"]
     e[:, 2] = wrap_angle(e[:, 2])
     return actual, e
 
@@ -163,7 +166,7 @@ def tracking_errors(log: RunLog, path: Path) -> Path | None:
         ax.legend(loc="upper right")
     axes[-1].set_xlabel("time [s]")
     label = _STYLE[actual]["label"]
-    axes[0].set_title(_title(log, f"Fig. 12 — tracking error, reference − {label}"))
+    axes[0].set_title(_title(log, f"Fig. 12 — tracking error, {label} − reference"))
     return _save(fig, path)
 
 

@@ -17,7 +17,7 @@ Entity paths, for a run logged under the name ``NAME`` (a single run leaves ``NA
     /world/NAME/pose/<kind>               heading arrows at the current reference and estimate
     /world/NAME/plan                      the MPC's predicted horizon at each MPC step
     /plots/NAME/{x,y,theta}/<kind>        pose [m, m, rad]; kind: reference, truth, estimate, odometry
-    /plots/NAME/error/{x,y,theta}         tracking error reference - actual [m, m, rad]
+    /plots/NAME/error/{x,y,theta}         tracking error actual - reference [m, m, rad] (as twin.loop's err_*)
     /plots/NAME/wheelN/{reference,measured}  wheel speeds [rad/s]
     /plots/NAME/cmd/{vx,vy,omega}         applied local twist [m/s, m/s, rad/s]
     /plots/NAME/mpc/solve_time, status    MPC solve time [ms] and status code, at MPC steps only
@@ -241,7 +241,7 @@ class _RunLogger:
                 self.scalar(axis, f"{P}/{axis}/{POSE_KINDS[kind]}", v, POSE_KINDS[kind], self.color(kind))
         actual = next((k for k in ACTUAL_ORDER if k in self.poses), None)
         if "ref" in self.poses and actual is not None:
-            e = self.poses["ref"] - self.poses[actual]
+            e = self.poses[actual] - self.poses["ref"]
             e[:, 2] = wrap_angle(e[:, 2])
             for axis_i, axis in enumerate(("x", "y", "theta")):
                 self.scalar(
