@@ -101,8 +101,8 @@ class MPCConfig:
     fallback_steps: int = 3
     lpv_schedule: str = "midpoint"
     actuator_tau: float = 0.0
-    eps_abs: float = 1e-4
-    eps_rel: float = 1e-4
+    eps_abs: float = 1e-5
+    eps_rel: float = 1e-5
     max_iter: int = 4000
     time_limit: float = 0.0
     check_termination: int = 10
