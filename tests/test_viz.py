@@ -199,6 +199,26 @@ def test_recording_leaves_the_simulation_bit_identical(tmp_path):
         np.testing.assert_array_equal(RunLog.load(tmp_path)[k], plain[k], err_msg=k)
 
 
+def test_recording_leaves_the_closed_loop_bit_identical(tmp_path):
+    """The paper's stack (twin.loop) on the physical twin, seeded, with injected error: the run that is
+    recorded and the run that is not give the same arrays, bit for bit."""
+    loop = pytest.importorskip("twin.loop")
+    from twin.config import RunConfig
+
+    cfg = RunConfig(duration=2.0, seed=3, estimate="odometry")
+    plain = loop.run_closed_loop(cfg)
+    recorded = loop.run_closed_loop(cfg, out=tmp_path)
+    outputs = write_run_outputs(tmp_path, recorded.log)
+    again = loop.run_closed_loop(cfg)
+    assert read_recording(outputs["run.rrd"]).samples == len(plain.log) > 0
+    for k, v in plain.log.columns.items():
+        if k == "solve_time":  # a wall-clock measurement, not a simulation result
+            continue
+        np.testing.assert_array_equal(recorded.log[k], v, err_msg=k)
+        np.testing.assert_array_equal(again.log[k], v, err_msg=k)
+    np.testing.assert_array_equal(recorded.log.plans, plain.log.plans)
+
+
 # ------------------------------------------------------------------------------------------- Ctrl-C
 _INTERRUPTED_RUN = textwrap.dedent(
     """
@@ -340,3 +360,46 @@ def test_view_makes_a_missing_recording_and_rejects_non_runs(run, tmp_path, caps
     empty.mkdir()
     assert cli.main(["view", str(empty)]) == 2
     assert "not a run folder" in capsys.readouterr().err
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_view_web_serves_on_loopback_until_ctrl_c(run):
+    """Without a display, ``--web`` serves the recording to a browser on 127.0.0.1 and stops on Ctrl-C."""
+    import urllib.request
+
+    d, _, _ = run
+    port, grpc = _free_port(), _free_port()
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["PYTHONPATH"] = str(ROOT)
+    cmd = [sys.executable, "-m", "twin.cli", "view", str(d), "--web", "--port", str(port)]
+    proc = subprocess.Popen(
+        [*cmd, "--grpc-port", str(grpc), "--json"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        status = None
+        while time.monotonic() < deadline and status is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=1) as r:
+                    status = r.status
+            except OSError:
+                time.sleep(0.1)
+        assert status == 200
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err[-2000:]
+    data = json.loads(out)
+    assert data["opened"] is True and data["web_port"] == port
+    assert f"http://127.0.0.1:{port}/" in err

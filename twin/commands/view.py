@@ -32,6 +32,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="serve the recording to a browser on 127.0.0.1 until Ctrl-C (no display needed)",
     )
     parser.add_argument("--port", type=int, default=9090, help="web viewer port with --web (default 9090)")
+    parser.add_argument(
+        "--grpc-port",
+        type=int,
+        default=9877,
+        help="port the web viewer streams from with --web (default 9877)",
+    )
 
 
 def _resolve(target: Path) -> tuple[Path, bool]:
@@ -53,6 +59,9 @@ def _resolve(target: Path) -> tuple[Path, bool]:
 def run(args: argparse.Namespace) -> Summary:
     """Describe the recording, then open it (native viewer, or the browser with --web)."""
     port = int(in_range("port", args.port, 1024, 65535))
+    grpc_port = int(in_range("grpc-port", args.grpc_port, 1024, 65535))
+    if port == grpc_port:
+        raise ConfigError(f"--port and --grpc-port must differ (both {port})")
     rrd, made = _resolve(Path(args.run_dir))
     info = read_recording(rrd)
     data = {
@@ -72,8 +81,8 @@ def run(args: argparse.Namespace) -> Summary:
         lines.append(f"open it with: {data['command']}")
         return Summary("\n".join(lines), data)
     if args.web:
-        code = serve_web(rrd, port=port)
-        data.update(opened=True, web_port=port, viewer_exit_code=code)
+        code = serve_web(rrd, port=port, grpc_port=grpc_port)
+        data.update(opened=True, web_port=port, grpc_port=grpc_port, viewer_exit_code=code)
         return Summary("\n".join(lines), data, 0 if code in (0, -15) else 1)
     try:
         launch = open_viewer(rrd)

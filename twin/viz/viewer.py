@@ -31,9 +31,27 @@ class ViewerLaunch:
     command: tuple[str, ...]
 
 
+def rerun_executable() -> list[str]:
+    """The rerun binary installed with rerun-sdk, found as its own launcher finds it.
+
+    Started directly rather than through ``python -m rerun``: that launcher runs the binary as a child, which
+    a terminate would orphan (still serving, still holding our pipes).
+    """
+    if override := os.environ.get("RERUN_CLI_PATH"):
+        return [override]
+    try:
+        import rerun_cli
+    except ImportError:
+        return [sys.executable, "-m", "rerun"]
+    base = Path(rerun_cli.__file__).parent
+    candidates = [base / "Rerun.app" / "Contents" / "MacOS" / "Rerun", base / "rerun", base / "rerun.exe"]
+    found = next((c for c in candidates if c.is_file()), None)
+    return [str(found)] if found is not None else [sys.executable, "-m", "rerun"]
+
+
 def rerun_command(path: Path, *extra: str) -> list[str]:
-    """The command that opens ``path`` with the rerun installed next to this Python."""
-    return [sys.executable, "-m", "rerun", "--bind", BIND, *extra, str(path)]
+    """The command that opens ``path`` with the rerun installed next to this Python, bound to loopback."""
+    return [*rerun_executable(), "--bind", BIND, *extra, str(path)]
 
 
 def shell_hint(path: Path) -> str:
@@ -93,7 +111,9 @@ def serve_web(path: Path, *, port: int = 9090, grpc_port: int = 9877) -> int:
     url = f"http://{BIND}:{port}/?url=rerun%2Bhttp%3A%2F%2F{BIND}%3A{grpc_port}%2Fproxy"
     tunnel = f"ssh -L {port}:{BIND}:{port} -L {grpc_port}:{BIND}:{grpc_port} <this host>"
     print(f"serving {path} at {url} (loopback only; from elsewhere: {tunnel}); Ctrl-C stops", file=sys.stderr)
-    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     try:
         return proc.wait()
     except KeyboardInterrupt:
