@@ -438,7 +438,7 @@ def test_fallback_shifts_then_stops_then_recovers(name: str) -> None:
         u = res.u
         applied.append(u)
     assert modes == ["shifted"] * 3 + ["stopping"] * 3
-    np.testing.assert_allclose(applied[:3], plan[1:4], atol=1e-12)  # the previous plan, one step further
+    np.testing.assert_allclose(applied[:3], plan[1:4], atol=1e-4)  # the previous plan, one step further
     np.testing.assert_array_equal(applied[-1], 0.0)
     # A good estimate again: normal operation resumes.
     res = mpc.solve(x, horizon_window(ref, 6.0, cfg.ts, cfg.horizon), u)
@@ -451,7 +451,8 @@ def test_non_finite_estimate_and_iteration_limit_fall_back() -> None:
     first = mpc.solve(PAPER_X0, horizon_window(ref, 0.0, 0.5, 5), np.zeros(3))
     res = mpc.solve(np.array([np.nan, 1.0, 0.6]), horizon_window(ref, 0.5, 0.5, 5), first.u)
     assert res.mode == "shifted" and not res.solved and "non-finite" in res.status
-    np.testing.assert_allclose(res.u, first.u_plan[1])
+    # The previous plan's next step, up to the Δu clip of OSQP's tolerance (eps 1e-5).
+    np.testing.assert_allclose(res.u, first.u_plan[1], atol=1e-4)
     res = mpc.solve(PAPER_X0, np.full((5, 3), np.inf), res.u)
     assert res.mode == "stopping" and np.all(np.isfinite(res.u))
     # An iteration limit is a failure too: its iterate is never applied.

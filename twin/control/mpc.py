@@ -85,6 +85,9 @@ class MPCConfig:
         max_iter: OSQP iteration limit (>= 1).
         time_limit: OSQP time limit per solve in [s]; 0 means none.
         check_termination: OSQP checks convergence every this many iterations (>= 1).
+        scaling: OSQP's Ruiz scaling iterations (>= 0). Off by default: the QP is already well scaled
+            (entries 1 and Ts, bounds of order 1) and, measured on the lemniscate loop, scaling made
+            every warm-started LPV step slower (benchmarks/bench_mpc.py).
         polishing: Let OSQP polish solutions (slower, more accurate).
     """
 
@@ -106,6 +109,7 @@ class MPCConfig:
     max_iter: int = 4000
     time_limit: float = 0.0
     check_termination: int = 10
+    scaling: int = 0
     polishing: bool = False
 
     def __post_init__(self) -> None:
@@ -154,6 +158,10 @@ class MPCConfig:
         put("max_iter", positive_int("MPCConfig.max_iter", self.max_iter))
         put("time_limit", non_negative("MPCConfig.time_limit [s]", self.time_limit))
         put("check_termination", positive_int("MPCConfig.check_termination", self.check_termination))
+        sc = self.scaling
+        if isinstance(sc, bool) or not isinstance(sc, (int, np.integer)) or sc < 0:
+            raise ConfigError(f"MPCConfig.scaling must be an integer >= 0, got {sc!r}")
+        put("scaling", int(sc))
         if not isinstance(self.polishing, (bool, np.bool_)):
             raise ConfigError(f"MPCConfig.polishing must be true or false, got {self.polishing!r}")
         put("polishing", bool(self.polishing))
@@ -182,6 +190,7 @@ class MPCConfig:
             "eps_rel": self.eps_rel,
             "max_iter": self.max_iter,
             "check_termination": self.check_termination,
+            "scaling": self.scaling,
             "time_limit": self.time_limit if self.time_limit > 0.0 else _OSQP_NO_TIME_LIMIT,
         }
 

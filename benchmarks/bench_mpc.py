@@ -1,0 +1,179 @@
+"""MPC solve time on a realistic closed loop: the lemniscate on the kinematic plant.
+
+LPV-MPC (and the nominal MPC beside it) at Hp = 5, 10, 20 with the paper's Ts = 0.5 s, plus the fast
+configuration Ts = 0.05 s, Hp = 20. Every controller is warm-started (OSQP set up once, then updated).
+All loops advance round-robin, one MPC step each in turn, so a load spike on this shared machine hits
+every configuration alike. The first (cold) solve of each loop is left out of the percentiles.
+
+Figures per configuration: wall time of ``solve()`` (building the vectors, OSQP update incl. the LPV's
+refactorisation, solve, fallback logic) p50 / p99 / max, OSQP's own update + solve time p50 / p99, the
+iterations, setup time, fallbacks and the tracking MSE. Target: LPV p99 < 0.5 ms at Hp = 20.
+
+    python benchmarks/bench_mpc.py [--json] [--solves N] [--noise]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import osqp
+
+from twin.control import MPCConfig, make_mpc
+from twin.kinematics import rotation, wrap_angle
+from twin.planning import Lemniscate, horizon_window
+
+PAPER_X0 = np.array([2.4, 1.0, 0.6747])
+NOISE = np.array([0.05, 0.05, math.radians(2.0)])  # σ of the injected estimation error [m, m, rad]
+
+
+@dataclass
+class Loop:
+    """One closed loop: a controller on the kinematic plant following the lemniscate."""
+
+    name: str
+    controller: str
+    ts: float
+    horizon: int
+    noise: bool
+    seed: int = 0
+    setup_time: float = 0.0
+    wall: list[float] = field(default_factory=list)
+    osqp_time: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    errors: list[np.ndarray] = field(default_factory=list)
+    fallbacks: int = 0
+
+    def __post_init__(self) -> None:
+        t0 = time.perf_counter()
+        self.mpc = make_mpc(self.controller, MPCConfig(ts=self.ts, horizon=self.horizon))
+        self.setup_time = time.perf_counter() - t0
+        self.ref = Lemniscate()
+        self.rng = np.random.default_rng(self.seed)
+        self.x = PAPER_X0.copy()
+        self.u = np.zeros(3)
+        self.k = 0
+        ext = getattr(self.mpc._solver, "_ext", None)  # OSQP's own timers (benchmark only)
+        self._info = (lambda: ext.info) if ext is not None else None
+
+    def step(self) -> None:
+        t = self.k * self.ts
+        est = self.x + (NOISE * self.rng.standard_normal(3) if self.noise else 0.0)
+        x_ref = horizon_window(self.ref, t, self.ts, self.horizon)
+        res = self.mpc.solve(est, x_ref, self.u)
+        if self.k > 0:  # the first solve is cold
+            self.wall.append(res.solve_time)
+            self.iterations.append(res.iterations)
+            if self._info is not None:
+                info = self._info()
+                self.osqp_time.append(info.update_time + info.solve_time)
+        self.fallbacks += not res.solved
+        e = self.x - self.ref.sample(t)[0]
+        e[2] = wrap_angle(e[2])
+        self.errors.append(e)
+        self.u = res.u
+        sub = 10
+        dt = self.ts / sub
+        for _ in range(sub):
+            self.x = self.x + dt * rotation(self.x[2] + 0.5 * dt * self.u[2]) @ self.u
+        self.k += 1
+
+    def figures(self) -> dict[str, float]:
+        wall = np.array(self.wall) * 1e6
+        out = {
+            "solves": len(wall),
+            "wall_p50_us": float(np.percentile(wall, 50)),
+            "wall_p99_us": float(np.percentile(wall, 99)),
+            "wall_max_us": float(wall.max()),
+            "iter_mean": float(np.mean(self.iterations)),
+            "iter_p99": float(np.percentile(self.iterations, 99)),
+            "setup_ms": self.setup_time * 1e3,
+            "fallbacks": self.fallbacks,
+        }
+        if self.osqp_time:
+            o = np.array(self.osqp_time) * 1e6
+            out["osqp_p50_us"] = float(np.percentile(o, 50))
+            out["osqp_p99_us"] = float(np.percentile(o, 99))
+        e = np.array(self.errors)
+        e = e[int(0.1 * len(e)) :]
+        mse = (e**2).mean(axis=0)
+        out.update(mse_x=float(mse[0]), mse_y=float(mse[1]), mse_theta=float(mse[2]))
+        return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--solves", type=int, default=1500, help="MPC steps per configuration (default 1500)")
+    ap.add_argument("--noise", action="store_true", help="inject estimation error (σ 5 cm, 2°)")
+    args = ap.parse_args(argv)
+    if args.solves < 10:
+        print("--solves must be >= 10", file=sys.stderr)
+        return 2
+
+    loops = []
+    for hp in (5, 10, 20):
+        for ctl in ("lpv", "nominal"):
+            loops.append(Loop(f"{ctl} Ts=0.5 Hp={hp}", ctl, 0.5, hp, args.noise))
+    loops.append(Loop("lpv Ts=0.05 Hp=20", "lpv", 0.05, 20, args.noise))
+    loops.append(Loop("nominal Ts=0.05 Hp=20", "nominal", 0.05, 20, args.noise))
+    t0 = time.perf_counter()
+    for _ in range(args.solves + 1):
+        for loop in loops:
+            loop.step()
+    elapsed = time.perf_counter() - t0
+
+    results = {loop.name: loop.figures() for loop in loops}
+    lpv20 = results["lpv Ts=0.5 Hp=20"]["wall_p99_us"]
+    summary = {
+        "benchmark": "mpc_solve_time",
+        "python": platform.python_version(),
+        "osqp": osqp.__version__,
+        "machine": platform.machine(),
+        "noise": args.noise,
+        "solves_per_config": args.solves,
+        "elapsed_s": elapsed,
+        "target": "LPV p99 < 500 us at Hp = 20",
+        "lpv_hp20_p99_us": lpv20,
+        "target_met": bool(lpv20 < 500.0),
+        "configs": results,
+    }
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(
+        f"MPC solve time, lemniscate on the kinematic plant, {args.solves} warm-started solves per config"
+        f"{', injected error on' if args.noise else ''} (osqp {osqp.__version__}, Python "
+        f"{platform.python_version()})"
+    )
+    head = (
+        f"{'config':<22} {'wall p50':>9} {'p99':>8} {'max':>8} {'osqp p50':>9} {'p99':>7} "
+        f"{'iters':>6} {'setup':>7} {'fb':>3} {'MSE x':>9} {'MSE y':>9} {'MSE θ':>9}"
+    )
+    print(head)
+    print(f"{'':<22} {'[µs]':>9} {'[µs]':>8} {'[µs]':>8} {'[µs]':>9} {'[µs]':>7} {'mean':>6} {'[ms]':>7}")
+    for name, f in results.items():
+        print(
+            f"{name:<22} {f['wall_p50_us']:9.0f} {f['wall_p99_us']:8.0f} {f['wall_max_us']:8.0f} "
+            f"{f.get('osqp_p50_us', math.nan):9.0f} {f.get('osqp_p99_us', math.nan):7.0f} "
+            f"{f['iter_mean']:6.1f} {f['setup_ms']:7.2f} {f['fallbacks']:3d} "
+            f"{f['mse_x']:9.2e} {f['mse_y']:9.2e} {f['mse_theta']:9.2e}"
+        )
+    for hp in (5, 10, 20):
+        a, b = results[f"lpv Ts=0.5 Hp={hp}"], results[f"nominal Ts=0.5 Hp={hp}"]
+        print(
+            f"LPV / nominal at Hp = {hp:2d}: p50 ×{a['wall_p50_us'] / b['wall_p50_us']:.2f}, "
+            f"p99 ×{a['wall_p99_us'] / b['wall_p99_us']:.2f}"
+        )
+    print(f"target LPV p99 < 500 µs at Hp = 20: {lpv20:.0f} µs -> {'met' if lpv20 < 500 else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
