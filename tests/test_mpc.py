@@ -59,8 +59,10 @@ def closed_loop(
     noise: np.ndarray | None = None,
     seed: int = 0,
     lag: float = 0.0,
+    euler: bool = False,
 ) -> Run:
-    """MPC on the kinematic plant; ``noise`` (3,) σ of a Gaussian estimation error; ``lag`` [s] motor τ."""
+    """MPC on the kinematic plant; ``noise`` (3,) σ of a Gaussian estimation error; ``lag`` [s] motor τ;
+    ``euler``: the plant is Eq. 11 itself, x += Ts R(θ) u, instead of the finely integrated kinematics."""
     cfg = mpc.config
     rng = np.random.default_rng(seed)
     x = np.array(x0, dtype=float)
@@ -77,6 +79,8 @@ def closed_loop(
             for _ in range(round(cfg.ts / dt)):
                 v = v + dt / lag * (u - v)
                 x = x + dt * rotation(x[2]) @ v
+        elif euler:
+            x = x + cfg.ts * rotation(x[2]) @ u
         else:
             x = plant_step(x, u, cfg.ts)
         truth.append(x.copy())
@@ -301,6 +305,18 @@ def test_lpv_tracks_the_lemniscate() -> None:
     mse = run.mse()
     # Kinematic plant, exact estimate: far below the paper's Table 2 (6e-5, 5.5e-5, 1.2e-6).
     assert mse[0] < 1e-6 and mse[1] < 1e-6 and mse[2] < 1e-6, mse
+    # Starting 0.1 m off the reference, it has closed the gap within the first 10 % of the lap.
+    assert abs(run.truth[0, 0] - run.ref[0, 0]) == pytest.approx(0.1)
+    assert np.abs(run.truth[9:-1, :2] - run.ref[9:, :2]).max() < 1e-3
+
+
+def test_lpv_is_exact_on_the_euler_plant() -> None:
+    """On the plant x += Ts R(θ) u (Eq. 11 itself), B at each step's start is the exact model: the
+    LPV-MPC's prediction then matches the plant, and the lemniscate is tracked to solver precision."""
+    run = closed_loop(LPVMPC(MPCConfig(lpv_schedule="start")), Lemniscate(), PAPER_X0, 90, euler=True)
+    assert run.mse().max() < 1e-10
+    for k in (20, 50):
+        np.testing.assert_allclose(run.results[k].predicted[1], run.truth[k + 1], atol=1e-6)
 
 
 def test_midpoint_schedule_beats_start_schedule() -> None:
