@@ -7,7 +7,9 @@ every configuration alike. The first (cold) solve of each loop is left out of th
 
 Figures per configuration: wall time of ``solve()`` (building the vectors, OSQP update incl. the LPV's
 refactorisation, solve, fallback logic) p50 / p99 / max, OSQP's own update + solve time p50 / p99, the
-iterations, setup time, fallbacks and the tracking MSE. Target: LPV p99 < 0.5 ms at Hp = 20.
+iterations, setup time, fallbacks and the tracking MSE. The CPU time of ``solve()`` (this thread's) is
+printed beside the wall time: on a loaded machine a wall-time p99 can be a scheduler time slice (≈ 4 ms)
+rather than the MPC. Target: LPV p99 < 0.5 ms at Hp = 20.
 
     python benchmarks/bench_mpc.py [--json] [--solves N] [--noise]
 """
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import sys
 import time
@@ -46,6 +49,7 @@ class Loop:
     setup_time: float = 0.0
     wall: list[float] = field(default_factory=list)
     osqp_time: list[float] = field(default_factory=list)
+    cpu: list[float] = field(default_factory=list)
     iterations: list[int] = field(default_factory=list)
     errors: list[np.ndarray] = field(default_factory=list)
     fallbacks: int = 0
@@ -66,9 +70,12 @@ class Loop:
         t = self.k * self.ts
         est = self.x + (NOISE * self.rng.standard_normal(3) if self.noise else 0.0)
         x_ref = horizon_window(self.ref, t, self.ts, self.horizon)
+        c0 = time.thread_time()
         res = self.mpc.solve(est, x_ref, self.u)
+        cpu = time.thread_time() - c0
         if self.k > 0:  # the first solve is cold
             self.wall.append(res.solve_time)
+            self.cpu.append(cpu)
             self.iterations.append(res.iterations)
             if self._info is not None:
                 info = self._info()
@@ -86,11 +93,15 @@ class Loop:
 
     def figures(self) -> dict[str, float]:
         wall = np.array(self.wall) * 1e6
+        cpu = np.array(self.cpu) * 1e6
         out = {
             "solves": len(wall),
             "wall_p50_us": float(np.percentile(wall, 50)),
             "wall_p99_us": float(np.percentile(wall, 99)),
             "wall_max_us": float(wall.max()),
+            "cpu_p50_us": float(np.percentile(cpu, 50)),
+            "cpu_p99_us": float(np.percentile(cpu, 99)),
+            "preempted": int(np.sum(wall - cpu > 1000.0)),
             "iter_mean": float(np.mean(self.iterations)),
             "iter_p99": float(np.percentile(self.iterations, 99)),
             "setup_ms": self.setup_time * 1e3,
@@ -141,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         "elapsed_s": elapsed,
         "target": "LPV p99 < 500 us at Hp = 20",
         "lpv_hp20_p99_us": lpv20,
+        "lpv_hp20_cpu_p99_us": results["lpv Ts=0.5 Hp=20"]["cpu_p99_us"],
+        "load_average": os.getloadavg()[0],
         "target_met": bool(lpv20 < 500.0),
         "configs": results,
     }
@@ -153,17 +166,20 @@ def main(argv: list[str] | None = None) -> int:
         f"{platform.python_version()})"
     )
     head = (
-        f"{'config':<22} {'wall p50':>9} {'p99':>8} {'max':>8} {'osqp p50':>9} {'p99':>7} "
-        f"{'iters':>6} {'setup':>7} {'fb':>3} {'MSE x':>9} {'MSE y':>9} {'MSE θ':>9}"
+        f"{'config':<22} {'wall p50':>9} {'p99':>6} {'max':>6} {'cpu p50':>8} {'p99':>5} {'osqp p50':>9} "
+        f"{'p99':>5} {'pre':>4} {'iters':>6} {'setup':>6} {'fb':>3} {'MSE x':>8} {'MSE y':>8} {'MSE θ':>8}"
     )
     print(head)
-    print(f"{'':<22} {'[µs]':>9} {'[µs]':>8} {'[µs]':>8} {'[µs]':>9} {'[µs]':>7} {'mean':>6} {'[ms]':>7}")
+    units = f"{'[µs]':>9} {'[µs]':>6} {'[µs]':>6} {'[µs]':>8} {'[µs]':>5} {'[µs]':>9} {'[µs]':>5}"
+    print(f"{'':<22} {units} {'':>4} {'mean':>6} {'[ms]':>6}")
     for name, f in results.items():
         print(
-            f"{name:<22} {f['wall_p50_us']:9.0f} {f['wall_p99_us']:8.0f} {f['wall_max_us']:8.0f} "
-            f"{f.get('osqp_p50_us', math.nan):9.0f} {f.get('osqp_p99_us', math.nan):7.0f} "
-            f"{f['iter_mean']:6.1f} {f['setup_ms']:7.2f} {f['fallbacks']:3d} "
-            f"{f['mse_x']:9.2e} {f['mse_y']:9.2e} {f['mse_theta']:9.2e}"
+            f"{name:<22} {f['wall_p50_us']:9.0f} {f['wall_p99_us']:6.0f} {f['wall_max_us']:6.0f} "
+            f"{f['cpu_p50_us']:8.0f} {f['cpu_p99_us']:5.0f} "
+            f"{f.get('osqp_p50_us', math.nan):9.0f} {f.get('osqp_p99_us', math.nan):5.0f} "
+            f"{f['preempted']:4d} "
+            f"{f['iter_mean']:6.1f} {f['setup_ms']:6.2f} {f['fallbacks']:3d} "
+            f"{f['mse_x']:8.1e} {f['mse_y']:8.1e} {f['mse_theta']:8.1e}"
         )
     for hp in (5, 10, 20):
         a, b = results[f"lpv Ts=0.5 Hp={hp}"], results[f"nominal Ts=0.5 Hp={hp}"]
@@ -171,7 +187,12 @@ def main(argv: list[str] | None = None) -> int:
             f"LPV / nominal at Hp = {hp:2d}: p50 ×{a['wall_p50_us'] / b['wall_p50_us']:.2f}, "
             f"p99 ×{a['wall_p99_us'] / b['wall_p99_us']:.2f}"
         )
-    print(f"target LPV p99 < 500 µs at Hp = 20: {lpv20:.0f} µs -> {'met' if lpv20 < 500 else 'NOT met'}")
+    cpu20 = results["lpv Ts=0.5 Hp=20"]["cpu_p99_us"]
+    print(
+        f"target LPV p99 < 500 µs at Hp = 20: wall {lpv20:.0f} µs -> {'met' if lpv20 < 500 else 'NOT met'}"
+        f" (CPU time p99 {cpu20:.0f} µs; 'pre' = solves preempted > 1 ms by other processes, load "
+        f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)"
+    )
     return 0
 
 
