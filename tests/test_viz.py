@@ -109,6 +109,22 @@ def test_rrd_values_are_the_logs_values(run):
     np.testing.assert_allclose(st, cols["solve_time"][np.isfinite(cols["solve_time"])] * 1e3, rtol=1e-12)
 
 
+def test_no_component_is_both_static_and_on_the_timeline(run):
+    """In rerun a static value hides every timed value of the same component: a moving part logged that
+    way would stand still in the viewer."""
+    from rerun.chunk import RrdReader
+
+    _, _, outputs = run
+    static, timed = set(), set()
+    for c in RrdReader(outputs["run.rrd"]).stream():
+        rb = c.to_record_batch()
+        data = {f.name for f in rb.schema if (f.metadata or {}).get(b"rerun:kind") == b"data"}
+        (static if c.is_static else timed).update((c.entity_path, name) for name in data)
+    assert ("/world/robot/ir", "Arrows3D:vectors") in timed
+    assert ("/world/robot/ir", "Arrows3D:origins") in static
+    assert static & timed == set()
+
+
 def test_partial_columns_keep_only_their_finite_samples(tmp_path):
     t = np.arange(50) * 0.1
     x = np.where(t < 2.0, np.nan, t)

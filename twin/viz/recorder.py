@@ -280,9 +280,7 @@ class _RunLogger:
             strip = np.column_stack([pose[ok, :2], np.full(ok.sum(), 0.002 + 0.001 * len(kind))])
             self.rec.log(
                 f"{W}/path/{POSE_KINDS[kind]}",
-                rr.LineStrips3D(
-                    [strip], colors=[self.color(kind)], radii=[0.004], labels=[f"{self.label}{kind}"]
-                ),
+                rr.LineStrips3D([strip], colors=[self.color(kind)], radii=[0.004]),
                 static=True,
             )
         for kind in ("ref", "est"):
@@ -300,7 +298,7 @@ class _RunLogger:
         length = self.p.body_radius
         origins = np.column_stack([pose[ok, :2], np.full(n, 0.01)])
         vectors = np.column_stack([length * np.cos(pose[ok, 2]), length * np.sin(pose[ok, 2]), np.zeros(n)])
-        self.rec.log(path, rr.Arrows3D(vectors=[[length, 0, 0]], colors=[color], radii=[0.008]), static=True)
+        self.rec.log(path, rr.Arrows3D.from_fields(colors=[color], radii=[0.008]), static=True)
         self.send(path, ok, rr.Arrows3D.columns(origins=origins, vectors=vectors))
 
     def log_robot(self, R: str, pose: np.ndarray) -> None:
@@ -322,7 +320,8 @@ class _RunLogger:
                 lengths=[body_len],
                 radii=[p.body_radius],
                 centers=[[0, 0, z_bumper + body_len / 2]],
-                colors=[_tint((199, 204, 209, 255), self.i)],
+                colors=[_tint((199, 204, 209, 90), self.i)],
+                fill_mode="solid",
             ),
             static=True,
         )
@@ -332,6 +331,7 @@ class _RunLogger:
                 half_sizes=[[0.1 * p.body_radius, 0.05 * p.body_radius, 0.005]],
                 centers=[[0.75 * p.body_radius, 0, z_top + 0.005]],
                 colors=[(230, 77, 26, 255)],
+                fill_mode="solid",
             ),
             static=True,
         )
@@ -339,10 +339,14 @@ class _RunLogger:
             lengths=[_BUMPER_BAND],
             radii=[p.body_radius + 0.0035],
             centers=[[0, 0, z_floor + _GROUND_CLEARANCE + _BUMPER_BAND / 2]],
+            fill_mode="solid",
         )
-        free, pressed = (26, 26, 26, 255), (230, 30, 30, 255)
-        self.rec.log(f"{R}/bumper", rr.Cylinders3D(**bumper_args, colors=[free]), static=True)
-        if (b := _column(log, "bumper")) is not None:
+        free, pressed = (26, 26, 26, 170), (230, 30, 30, 230)
+        b = _column(log, "bumper")
+        if b is None:
+            bumper_args["colors"] = [free]
+        self.rec.log(f"{R}/bumper", rr.Cylinders3D(**bumper_args), static=True)
+        if b is not None:
             bok = ok & np.isfinite(b)
             state = b > 0.5
             idx = np.flatnonzero(bok)
@@ -400,6 +404,7 @@ class _RunLogger:
                     lengths=[2.2 * p.roller_radius],
                     radii=[_HUB_FRACTION * rc],
                     colors=[_tint((140, 145, 153, 255), self.i)],
+                    fill_mode="solid",
                 ),
                 static=True,
             )
@@ -420,6 +425,7 @@ class _RunLogger:
                     translations=centres,
                     quaternions=quats,
                     colors=[roller_color],
+                    fill_mode="solid",
                 ),
                 static=True,
             )
@@ -447,7 +453,7 @@ class _RunLogger:
         # once / at the changes; the viewer combines them with the latest ray lengths
         self.rec.log(
             f"{R}/ir",
-            rr.Arrows3D(vectors=u * 0.0, origins=u * self.p.body_radius, radii=[0.004]),
+            rr.Arrows3D.from_fields(origins=u * self.p.body_radius, radii=[0.004]),
             static=True,
         )
         vectors = (dist[:, :, None] * u[None, :, :]).reshape(-1, 3)
@@ -468,9 +474,7 @@ class _RunLogger:
             vec = np.column_stack([vx[cok], vy[cok], np.zeros(int(cok.sum()))])
             self.rec.log(
                 f"{R}/cmd/linear",
-                rr.Arrows3D(
-                    vectors=[[0, 0, 0]], origins=[[0, 0, z]], colors=[self.color("cmd")], radii=[0.01]
-                ),
+                rr.Arrows3D.from_fields(origins=[[0, 0, z]], colors=[self.color("cmd")], radii=[0.01]),
                 static=True,
             )
             self.send(f"{R}/cmd/linear", cok, rr.Arrows3D.columns(vectors=vec))
@@ -479,9 +483,7 @@ class _RunLogger:
             vec = np.column_stack([np.zeros((int(wok.sum()), 2)), w[wok] * self.p.body_radius])
             self.rec.log(
                 f"{R}/cmd/angular",
-                rr.Arrows3D(
-                    vectors=[[0, 0, 0]], origins=[[0, 0, z]], colors=[(255, 190, 0, 255)], radii=[0.01]
-                ),
+                rr.Arrows3D.from_fields(origins=[[0, 0, z]], colors=[(255, 190, 0, 255)], radii=[0.01]),
                 static=True,
             )
             self.send(f"{R}/cmd/angular", wok, rr.Arrows3D.columns(vectors=vec))
@@ -499,7 +501,7 @@ class _RunLogger:
         m, h = plans.shape[:2]
         pts = np.concatenate([plans[:, :, :2], np.full((m, h, 1), 0.02)], axis=2)
         self.rec.log(
-            path, rr.LineStrips3D([[[0, 0, 0]]], colors=[self.color("plan")], radii=[0.006]), static=True
+            path, rr.LineStrips3D.from_fields(colors=[self.color("plan")], radii=[0.006]), static=True
         )
         self.rec.send_columns(
             path,
@@ -508,7 +510,7 @@ class _RunLogger:
         )
         self.rec.log(
             f"{path}/states",
-            rr.Points3D([[0, 0, 0]], colors=[self.color("plan")], radii=[0.015]),
+            rr.Points3D.from_fields(colors=[self.color("plan")], radii=[0.015]),
             static=True,
         )
         self.rec.send_columns(
@@ -542,7 +544,7 @@ _PLOT_TITLES = {
 }
 
 
-def _blueprint(groups: dict[str, list[str]]) -> rrb.Blueprint:
+def _blueprint(groups: dict[str, list[str]], floor: tuple[np.ndarray, np.ndarray]) -> rrb.Blueprint:
     tabs = []
     for tab, names in _PLOT_TABS:
         views = []
@@ -558,14 +560,21 @@ def _blueprint(groups: dict[str, list[str]]) -> rrb.Blueprint:
                 views.append(rrb.TimeSeriesView(name=_PLOT_TITLES[g], origin="/plots", contents=groups[g]))
         if views:
             tabs.append(rrb.Vertical(*views, name=tab))
+    lo, hi = floor
+    (cx, cy), (w, h) = (lo + hi) / 2, hi - lo
+    # an oblique look over the whole floor from its -y side
+    eye = rrb.EyeControls3D(
+        position=[cx - 0.1 * w, cy - 0.75 * h - 0.5, 0.35 * max(w, h) + 0.5], look_target=[cx, cy, 0.0]
+    )
     world = rrb.Spatial3DView(
-        name="world", origin="/world", line_grid=rrb.LineGrid3D(visible=True, spacing=0.5)
+        name="world", origin="/world", line_grid=rrb.LineGrid3D(visible=True, spacing=0.5), eye_controls=eye
     )
     right = rrb.Tabs(*tabs) if tabs else rrb.TextDocumentView(name="no plots")
     return rrb.Blueprint(rrb.Horizontal(world, right, column_shares=[3, 2]), collapse_panels=True)
 
 
-def _floor(rec: rr.RecordingStream, logs: list[RunLog]) -> None:
+def _floor(rec: rr.RecordingStream, logs: list[RunLog]) -> tuple[np.ndarray, np.ndarray]:
+    """Log a floor slab under all paths (0.5 m margin, on a 0.5 m grid); returns its (x, y) corners [m]."""
     xs, ys = [], []
     for log in logs:
         for k in POSE_KINDS:
@@ -587,6 +596,7 @@ def _floor(rec: rr.RecordingStream, logs: list[RunLog]) -> None:
         ),
         static=True,
     )
+    return lo, hi
 
 
 # --------------------------------------------------------------------------------------- public entry
@@ -659,13 +669,13 @@ def record_runs(
         groups: dict[str, list[str]] = {}
         try:
             rec.save(tmp, default_blueprint=None)
-            _floor(rec, [lg.log for lg in loggers])
+            floor = _floor(rec, [lg.log for lg in loggers])
             for lg in loggers:
                 lg.log_world()
                 lg.log_plots()
                 for g, paths in lg.plot_entities.items():
                     groups.setdefault(g, []).extend(paths)
-            rec.send_blueprint(_blueprint(groups), make_active=True, make_default=True)
+            rec.send_blueprint(_blueprint(groups, floor), make_active=True, make_default=True)
             rec.flush()
         finally:
             rec.disconnect()
