@@ -244,14 +244,17 @@ class RobotinoClient:
         self._wake.set()
 
     def advance(self, duration: float) -> None:
-        """Wait in real time until ``duration`` [s] after the previous advance ended (drift-free cadence),
-        while the command loop keeps the watchdog fed. Raises RobotFault once a fault was seen."""
+        """Wait in real time until ``duration`` [s] after the previous advance ended (drift-free cadence;
+        restarted from now when the caller is more than a period late), while the command loop keeps the
+        watchdog fed. Raises RobotFault once a fault was seen."""
         d = finite_vector("duration", [duration], 1)[0]
         if d < 0:
             raise ConfigError(f"duration must be >= 0 s, got {duration}")
         self._check()
-        # late callers (a slow controller) return at once instead of piling up a backlog
-        self._deadline = max(self._deadline + d, self.time())
+        # drift-free while the caller keeps up; a caller more than one period late (or the first call)
+        # restarts the cadence from now rather than rushing through a backlog
+        nxt = self._deadline + d
+        self._deadline = nxt if nxt >= self.time() else self.time() + d
         with self._lock:
             self._hold_until = max(self._hold_until, self._deadline + self.hold)
         while True:
@@ -260,6 +263,10 @@ class RobotinoClient:
                 break
             self._check()
         self._check()
+
+    def restart_cadence(self) -> None:
+        """Count the next `advance` from now (e.g. at the start of a run)."""
+        self._deadline = self.time()
 
     def odometry(self) -> Pose2D:
         """The latest valid odometry pose in the client frame."""

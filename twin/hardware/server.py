@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+import socket
 import threading
 import time
 from collections import deque
@@ -149,12 +150,46 @@ class _DirectDrive:
 
 def make_drive(twin: Twin) -> Any:
     """What turns twists into wheel set points on the served twin: a `twin.plants.TwinRobot` (J + the
-    wheel-speed PID, the same face the control stack drives in simulation), else J alone."""
+    wheel-speed PID every control period, the same face the control stack drives in simulation), else J
+    alone."""
     try:
+        from twin.control.pid import WheelPID
         from twin.plants import TwinRobot
     except ImportError:
         return _DirectDrive(twin)
-    return TwinRobot(twin)
+    # the wheel loops run every physics period, like a robot's fast embedded motor controller: a command
+    # takes effect at the next 10 ms step, not at a slower PID tick of unknown phase
+    return TwinRobot(twin, WheelPID(twin.control_period, limit=twin.wheel_speed_limit))
+
+
+class _Http(ThreadingHTTPServer):
+    """ThreadingHTTPServer that can close its keep-alive connections, so `stop` really stops serving."""
+
+    daemon_threads = True
+
+    def __init__(self, *args: Any, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self._conns: set[socket.socket] = set()
+        self._conns_lock = threading.Lock()
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        with self._conns_lock:
+            self._conns.add(request)
+        super().process_request(request, client_address)
+
+    def shutdown_request(self, request: Any) -> None:
+        with self._conns_lock:
+            self._conns.discard(request)
+        super().shutdown_request(request)
+
+    def close_connections(self) -> None:
+        with self._conns_lock:
+            conns = list(self._conns)
+        for c in conns:
+            try:
+                c.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
 
 
 class _HttpError(Exception):
@@ -210,10 +245,9 @@ class TwinServer:
         self._state = self._snapshot(np.zeros(3), self._t0)
         self._history: deque[ServedState] = deque(maxlen=HISTORY)
         try:
-            self._http = ThreadingHTTPServer((host, int(port)), _make_handler(self))
+            self._http = _Http((host, int(port)), _make_handler(self))
         except OSError as e:
             raise ConfigError(f"cannot listen on {host}:{port}: {e.strerror or e}") from None
-        self._http.daemon_threads = True
         self._threads: list[threading.Thread] = []
 
     # ------------------------------------------------------------------------------------ lifecycle
@@ -245,6 +279,7 @@ class TwinServer:
         if self._threads:
             self._http.shutdown()
         self._http.server_close()
+        self._http.close_connections()
         for t in self._threads:
             t.join(timeout=2.0)
 

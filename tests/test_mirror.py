@@ -1,0 +1,120 @@
+"""`twin mirror` against `twin serve` on 127.0.0.1: a second twin plays the real robot.
+
+Same parameters → small twin-vs-real errors (only command timing differs, by up to one 10 ms step);
+a served twin with 10 % larger wheels → measurably larger errors in the ground truth, while the robot's
+own odometry (which counts wheel turns with the nominal radius) cannot see the difference.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import pytest
+
+from twin.cli import main
+from twin.config import PAPER_X0, resolve
+from twin.hardware.mirror import run_mirror
+from twin.hardware.server import TwinServer
+from twin.runlog import RunLog
+from twin.sim import Perturbation
+from twin.viz import read_recording
+
+DURATION = 3.0
+
+
+def _cfg(duration: float = DURATION):
+    return resolve(None, {"estimate": "odometry", "noise": 0.0, "duration": duration})
+
+
+def _mirror(tmp_path, name, perturbation=None, duration=DURATION):
+    # the served twin starts where the run starts, so both twins see the floor at the same heading
+    with TwinServer(start_pose=PAPER_X0, perturbation=perturbation) as srv:
+        res = run_mirror(srv.url, _cfg(duration), tmp_path / name)
+        served = srv.stats()
+    return res, served
+
+
+@pytest.mark.slow
+def test_mirror_same_vs_perturbed_served_twin(tmp_path):
+    same, served = _mirror(tmp_path, "same")
+    wide, _ = _mirror(tmp_path, "wide", Perturbation(wheel_radius_scale=1.10))
+    assert same.fault is None and wide.fault is None and same.truth_available
+    assert served.watchdog_stops == 0 and served.bad_requests == 0
+    s, w = same.comparison["true"], wide.comparison["true"]
+    moved = s["distance"]
+    assert moved > 0.7  # a few seconds of the lemniscate
+    # same parameters: the twin follows the robot to a couple of centimetres
+    assert s["final_error"]["position"] < 0.04
+    assert max(s["rmse"]["x"], s["rmse"]["y"]) < 0.025
+    # 10 % larger wheels roll 10 % further: several times the error, ~ 10 cm per metre of drift
+    assert w["final_error"]["position"] > max(0.06, 2.5 * s["final_error"]["position"])
+    assert w["drift_per_metre"] == pytest.approx(0.10, abs=0.035)
+    assert np.hypot(w["rmse"]["x"], w["rmse"]["y"]) > 2.0 * np.hypot(s["rmse"]["x"], s["rmse"]["y"])
+    # ...which the robot's odometry cannot see: it counts wheel turns with the nominal radius
+    assert wide.comparison["odom"]["final_error"]["position"] < 0.5 * w["final_error"]["position"]
+
+    run = same.run_dir
+    real, twin = RunLog.load(run / "real"), RunLog.load(run / "twin")
+    raw = RunLog.load(run / "real" / "odometry")
+    cmds = RunLog.load(run / "real" / "commands")
+    # both sides recorded for the whole run; the raw stream with receive times and round trips
+    assert real["t"][-1] == pytest.approx(DURATION)
+    assert twin["t"][-1] >= DURATION - 0.011
+    assert len(raw) == same.counts["odometry"] > 40 * DURATION
+    assert np.all(np.diff(raw["t"]) > 0) and np.all(np.diff(raw["seq"]) >= 0)
+    assert np.all(raw["rtt"] > 0) and np.all(raw["rtt"] < 0.1)
+    assert np.all(raw["t"] - raw["t_send"] == pytest.approx(raw["rtt"], abs=1e-6))
+    # exactly the same command stream: each new set point the robot got reached the twin, at the same
+    # robot-clock time to within one 10 ms twin step
+    sent = np.column_stack([cmds["vx_cmd"], cmds["vy_cmd"], cmds["omega_cmd"]])
+    t_sent = cmds["t"]
+    changes = [i for i in range(1, len(sent)) if np.any(sent[i] != sent[i - 1]) and np.any(sent[i])]
+    tw_cmd = np.column_stack([twin["vx_cmd"], twin["vy_cmd"], twin["omega_cmd"]])
+    prev = np.vstack([np.zeros((1, 3)), tw_cmd[:-1]])
+    tw_changes = [i for i in range(len(tw_cmd)) if np.any(tw_cmd[i] != prev[i])]
+    assert len(changes) == len(tw_changes) >= round(DURATION / 0.5) - 1  # about one per MPC step
+    for i, j in zip(changes, tw_changes, strict=True):
+        assert np.array_equal(sent[i], tw_cmd[j])
+        assert abs(t_sent[i] - twin["t"][j]) <= 0.011
+    # one recording, twin and real side by side
+    info = read_recording(same.recording)
+    assert any(e.startswith("/world/twin/") for e in info.entities)
+    assert any(e.startswith("/world/real/") for e in info.entities)
+    # twin compare on the folder reproduces the mirror's numbers
+    report = json.loads((run / "mirror.json").read_text())
+    assert report["comparison"]["true"]["rmse"] == pytest.approx(s["rmse"])
+    assert main(["compare", str(run), "--no-figures", "--json"]) == 0
+
+
+def test_mirror_keeps_what_it_recorded_when_the_robot_goes_away(tmp_path):
+    srv = TwinServer(start_pose=PAPER_X0).start()
+    killer = threading.Timer(1.2, srv.stop)
+    killer.start()
+    try:
+        res = run_mirror(srv.url, _cfg(4.0), tmp_path / "lost", record=False)
+    finally:
+        killer.cancel()
+        srv.stop()
+    assert res.fault is not None and res.fault.kind in ("connection", "timeout")
+    assert 1.0 < res.fault.time < 2.0
+    real = RunLog.load(res.run_dir / "real")
+    raw = RunLog.load(res.run_dir / "real" / "odometry")
+    # everything up to the fault is on disk, nothing after it
+    assert 0.9 < real["t"][-1] < 2.0 and len(raw) > 40
+    assert raw["t"][-1] <= res.duration
+    report = json.loads((res.run_dir / "mirror.json").read_text())
+    assert report["fault"]["kind"] == res.fault.kind
+
+
+def test_mirror_cli_errors(tmp_path, capsys):
+    assert main(["mirror", "--robot", "127.0.0.1:80", "--out", str(tmp_path / "x")]) == 2
+    assert "http://" in capsys.readouterr().err
+    # nobody listening: a clear link fault, not a traceback
+    srv = TwinServer()
+    url = srv.url
+    srv.stop()
+    assert main(["mirror", "--robot", url, "--out", str(tmp_path / "y"), "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "connection" in err and "Traceback" not in err

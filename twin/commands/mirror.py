@@ -1,0 +1,110 @@
+"""``twin mirror --robot URL``: the control stack drives the robot at URL, an in-process twin mirrors it.
+
+The paper's closed loop (`twin.loop`, the lemniscate by default) runs on the robot's odometry (the robot
+has no ground truth; the estimate is its odometry, with no injected error unless ``--noise``); the twin
+gets exactly the same commands at the same robot-clock times and runs open loop beside it. Writes one
+mirror run folder (layout: `twin.hardware.mirror`) with both runs, the raw odometry stream with receive
+times and round-trip times, and one rerun recording with twin and real side by side; then prints the
+twin-vs-real comparison (`twin compare` on the same folder gives it again, with figures).
+
+Try it on loopback: ``twin serve --port 8080 --wheel-radius-scale 1.05`` in one shell, then
+``twin mirror --robot http://127.0.0.1:8080 --duration 10``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from twin.cli import Summary
+from twin.config import load_toml, resolve
+from twin.hardware.mirror import mirror_report, run_mirror
+
+NAME = "mirror"
+HELP = "run the control stack on the robot at --robot URL while an in-process twin gets the same commands"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--robot", required=True, metavar="URL", help="the robot's REST API, e.g. http://192.168.0.1"
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="mirror run folder (default runs/mirror-<UTC time>)"
+    )
+    p.add_argument("--config", type=Path, default=None, help="run configuration TOML (as for twin run)")
+    p.add_argument(
+        "--trajectory", default=None, help="reference: lemniscate (default), circle, line, waypoints"
+    )
+    p.add_argument("--controller", default=None, help="lpv (default) or nominal")
+    p.add_argument(
+        "--duration", type=float, default=None, help="in [s] (default: one period of the reference)"
+    )
+    p.add_argument("--ts", type=float, default=None, help="MPC period in [s] (default 0.5)")
+    p.add_argument("--pid-period", type=float, default=None, help="command/log period in [s] (default Ts/10)")
+    p.add_argument("--noise", type=float, default=None, help="injected estimation error scale (default 0)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the injected error")
+    p.add_argument("--x0", type=float, nargs=3, default=None, metavar=("X", "Y", "THETA"),
+                   help="pose the robot's first odometry reading is taken as, in [m, m, rad]")  # fmt: skip
+    p.add_argument("--sid", default="twin-mirror", help="client name sent as ?sid=")
+    p.add_argument("--no-record", action="store_true", help="skip the rerun recording")
+
+
+def _cm(v: Any) -> str:
+    return "n/a" if v is None or not math.isfinite(v) else f"{v * 100:.2f} cm"
+
+
+def run(args: argparse.Namespace) -> Summary:
+    cli = {
+        "trajectory": args.trajectory,
+        "controller": args.controller,
+        "duration": args.duration,
+        "ts": args.ts,
+        "pid_period": args.pid_period,
+        "noise": args.noise,
+        "seed": args.seed,
+        "x0": tuple(args.x0) if args.x0 is not None else None,
+    }
+    # a robot has no ground truth: the control stack sees its odometry, with no injected error by default;
+    # precedence: these defaults < the TOML file < command-line options
+    values: dict[str, Any] = {"estimate": "odometry", "noise": 0.0}
+    if args.config is not None:
+        values.update(load_toml(args.config))
+    values.update({k: v for k, v in cli.items() if v is not None})
+    cfg = resolve(None, values)
+    out = args.out or Path("runs") / time.strftime("mirror-%Y%m%d-%H%M%S", time.gmtime())
+    result = run_mirror(args.robot, cfg, out, sid=args.sid, record=not args.no_record, show_progress=True)
+    data = mirror_report(result, args.robot)
+    n_odo, n_cmd = result.counts.get("odometry", 0), result.counts.get("commands", 0)
+    o_rtt, c_rtt = result.odometry_rtt, result.command_rtt
+    lines = [
+        f"mirror run on {args.robot}: {result.duration:.2f} s"
+        + (" (interrupted)" if result.interrupted else "")
+        + f", {n_odo} odometry readings, {n_cmd} commands",
+        f"  round trips  odometry p50 {o_rtt['p50'] * 1e3:.1f} ms, p99 {o_rtt['p99'] * 1e3:.1f} ms; "
+        f"omnidrive p50 {c_rtt['p50'] * 1e3:.1f} ms",
+    ]
+    if result.fault is not None:
+        f = result.fault
+        lines.append(f"  LINK FAULT   {f.kind} at t = {f.time:.3f} s: {f.detail} (robot told to stop)")
+    for signal, c in result.comparison.items():
+        label = "truth" if signal == "true" else "odometry"
+        if "error" in c:
+            lines.append(f"  {label:<9}    not compared: {c['error']}")
+            continue
+        r, fe = c["rmse"], c["final_error"]
+        lines.append(
+            f"  {label:<9}    real − twin RMSE x {_cm(r['x'])}, y {_cm(r['y'])}, "
+            f"θ {math.degrees(r['theta']):.2f}°; "
+            f"final {_cm(fe['position'])}; drift {c['drift_per_metre'] * 100:.2f} cm/m; "
+            f"lag {c['time_lag'] * 1e3:.0f} ms"
+        )
+    if not result.truth_available:
+        lines.append("  (the robot offers no ground truth: compared on odometry only)")
+    lines.append(
+        f"  run folder   {result.run_dir}" + (f"; recording {result.recording}" if result.recording else "")
+    )
+    code = 130 if result.interrupted else (1 if result.fault is not None else 0)
+    return Summary("\n".join(lines), data, exit_code=code)
