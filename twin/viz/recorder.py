@@ -562,10 +562,9 @@ def _blueprint(groups: dict[str, list[str]], floor: tuple[np.ndarray, np.ndarray
             tabs.append(rrb.Vertical(*views, name=tab))
     lo, hi = floor
     (cx, cy), (w, h) = (lo + hi) / 2, hi - lo
-    # an oblique look over the whole floor from its -y side
-    eye = rrb.EyeControls3D(
-        position=[cx - 0.1 * w, cy - 0.75 * h - 0.5, 0.35 * max(w, h) + 0.5], look_target=[cx, cy, 0.0]
-    )
+    # an oblique look over the whole floor from its -y side, far enough back for its width
+    dist = 0.75 * max(w, h) + 0.5
+    eye = rrb.EyeControls3D(position=[cx, cy - 0.75 * dist, 0.65 * dist], look_target=[cx, cy, 0.0])
     world = rrb.Spatial3DView(
         name="world", origin="/world", line_grid=rrb.LineGrid3D(visible=True, spacing=0.5), eye_controls=eye
     )
