@@ -22,13 +22,13 @@ from typing import Any
 import numpy as np
 
 from twin._validate import choice, finite_float, non_negative, positive, positive_int
+from twin.control.mpc import CONTROLLERS
 from twin.control.pid import PIDGains, check_rates
 from twin.errors import ConfigError
 from twin.estimation import DISTRIBUTIONS, SOURCES
+from twin.planning import REFERENCES as TRAJECTORIES
 from twin.plants import PLANTS
 
-CONTROLLERS = ("lpv", "nominal")
-TRAJECTORIES = ("lemniscate", "circle", "line", "waypoints")
 PAPER_X0 = (2.4, 1.0, 0.6747)
 """The paper's initial state (x [m], y [m], θ [rad])."""
 MAX_DURATION = 3600.0
@@ -53,8 +53,8 @@ class RunConfig:
         du_min, du_max: Input increment bounds per MPC step [m/s, m/s, rad/s].
         x_min, x_max: Position bounds (x, y) [m].
         fallback_steps: MPC steps the shifted previous plan is used after a failed solve, before stopping.
-        x0: Initial pose (x [m], y [m], θ [rad]); None = the paper's x0 on the lemniscate, else the
-            reference's initial pose.
+        x0: Initial pose (x [m], y [m], θ [rad]); None = the paper's x0 on the lemniscate (at most its
+            period changed), else the reference's initial pose.
         duration: Simulated time in [s]; None = the reference's duration (one lemniscate period).
         seed: Seed of the injected estimation error.
         estimate: What the MPC sees: ``truth`` or ``odometry`` (then + injected error).
@@ -138,7 +138,12 @@ class RunConfig:
             set_(self, "pid_period", positive("pid_period", self.pid_period))
         set_(self, "pid_kp", non_negative("pid_kp", self.pid_kp))
         set_(self, "pid_ki", non_negative("pid_ki", self.pid_ki))
-        n_pid, _ = check_rates(self.ts, self.resolved_pid_period)
+        try:
+            n_pid, _ = check_rates(self.ts, self.resolved_pid_period)
+        except ConfigError as e:
+            if self.pid_period is None:
+                raise ConfigError(f"{e} (pid_period defaults to ts / 10; set pid_period)") from None
+            raise
         if n_pid > MAX_PID_PER_MPC:
             raise ConfigError(f"ts / pid_period must be <= {MAX_PID_PER_MPC}, got {n_pid}")
 
@@ -231,6 +236,10 @@ def resolve(toml_path: str | Path | None = None, overrides: dict[str, Any] | Non
     if overrides:
         clean = {k: v for k, v in overrides.items() if v is not None}
         _check_keys(clean, "option")
+        if isinstance(values.get("trajectory_params"), dict) and isinstance(
+            clean.get("trajectory_params"), dict
+        ):
+            clean["trajectory_params"] = values["trajectory_params"] | clean["trajectory_params"]
         values.update(clean)
     try:
         return RunConfig(**values)

@@ -108,10 +108,10 @@ def _make_mpc(cfg: RunConfig) -> Any:
 
 
 def resolve_start(cfg: RunConfig, reference: Any) -> np.ndarray:
-    """Initial pose: ``cfg.x0``, else the paper's x0 on the default lemniscate, else the reference's."""
+    """Initial pose: ``cfg.x0``, else the paper's x0 on the lemniscate (any period), else the reference's."""
     if cfg.x0 is not None:
         return np.array(cfg.x0, dtype=float)
-    if cfg.trajectory == "lemniscate" and not cfg.trajectory_params:
+    if cfg.trajectory == "lemniscate" and set(cfg.trajectory_params) <= {"period"}:
         return np.array(PAPER_X0)
     p = reference.initial_pose
     return np.asarray(p.as_array() if hasattr(p, "as_array") else p, dtype=float)

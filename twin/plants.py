@@ -187,7 +187,8 @@ class TwinRobot:
 
     ``command(twist)`` sets the wheel speed references ``J twist / r`` (r the envelope radius), scaled down
     uniformly if a wheel would exceed its limit; ``advance(duration)`` runs the PID every ``pid.period``
-    on the measured wheel speeds and steps the plant in between.
+    on the measured wheel speeds and steps the plant in between. The measured speeds are encoder-style:
+    the angle each wheel turned over the last PID period divided by the period (see `twin.control.pid`).
 
     Args:
         plant: The simulated robot at wheel level (`Twin` or `KinematicPlant`).
@@ -205,6 +206,8 @@ class TwinRobot:
         self._w_set = np.zeros(3)
         self._twist = np.zeros(3)
         self._phase = 0
+        self._angles = plant.wheel_angles()
+        self._meas = np.zeros(3)
         self.limited_commands = 0
         self.timing = {"physics": 0.0, "pid": 0.0}
 
@@ -217,6 +220,8 @@ class TwinRobot:
         self._w_set = np.zeros(3)
         self._twist = np.zeros(3)
         self._phase = 0
+        self._angles = self.plant.wheel_angles()
+        self._meas = np.zeros(3)
 
     def command(self, twist: np.ndarray) -> None:
         """Local twist set point [m/s, m/s, rad/s], held until the next command."""
@@ -245,7 +250,13 @@ class TwinRobot:
         for _ in range(n):
             if self._phase == 0:
                 t0 = pc()
-                self._w_set = self.pid.update(self._w_ref, self.plant.wheel_speeds())
+                angles = self.plant.wheel_angles()
+                if self.pid.averaged:
+                    self._meas = (angles - self._angles) / self.pid.period
+                else:
+                    self._meas = self.plant.wheel_speeds()
+                self._angles = angles
+                self._w_set = self.pid.update(self._w_ref, self._meas)
                 self.timing["pid"] += pc() - t0
             t0 = pc()
             self.plant.step(self._w_set)
@@ -274,16 +285,27 @@ class TwinRobot:
         """Wheel speed references [rad/s] the PID tracks (J twist / r)."""
         return self._w_ref.copy()
 
+    def measured_wheel_speeds(self) -> np.ndarray:
+        """The wheel speeds the PID last measured [rad/s] (mean over the PID period before its update)."""
+        return self._meas.copy()
+
     def wheel_set_point(self) -> np.ndarray:
         """The PID's output, the set points sent to the motors [rad/s]."""
         return self._w_set.copy()
 
     def telemetry(self) -> dict[str, float]:
-        """Everything a run log records about the robot now, by `twin.runlog` column name."""
+        """Everything a run log records about the robot now, by `twin.runlog` column name.
+
+        ``w<i>_meas`` is the mean wheel speed over the PID period that ends now (the encoder reading the
+        PID uses next); ``w<i>_set`` the PID output being applied.
+        """
         row: dict[str, float] = {}
         p, o = self.plant.pose(), self.plant.odometry()
         row.update(x_true=p.x, y_true=p.y, theta_true=p.theta, x_odom=o.x, y_odom=o.y, theta_odom=o.theta)
-        ref, meas, ang = self._w_ref, self.plant.wheel_speeds(), self.plant.wheel_angles()
+        ang = self.plant.wheel_angles()
+        since = (self._phase or self.steps_per_pid) * self.plant.control_period
+        # encoder-style: mean speed over the PID period ending now (what the PID measures next)
+        ref, meas = self._w_ref, (ang - self._angles) / since
         for i in range(3):
             row[f"w{i + 1}_ref"] = float(ref[i])
             row[f"w{i + 1}_meas"] = float(meas[i])

@@ -8,6 +8,11 @@ error stays near zero and the closed wheel loop *is* the identified first-order 
 slip or a weaker motor the integral removes the steady-state error. Anti-windup: the integrator stops
 integrating while the output sits on the wheel speed limit and the error would push it further out.
 
+Measurement: like the robot's encoders, the loop is fed the *mean* wheel speed over the period that just
+ended (turned angle / period), and compares it with the reference model's mean over the same period
+(exact for the first-order model). A mean over a period is immune to the roller-contact chatter that an
+instantaneous joint velocity shows on the twin. ``averaged=False`` compares instantaneous values instead.
+
 Units: wheel angular speeds in [rad/s], periods in [s], ``ki`` in [1/s], ``kd`` in [s].
 """
 
@@ -53,22 +58,32 @@ class WheelPID:
         period: PID period in [s] (the paper runs it 10× faster than the MPC: Ts / 10).
         gains: Loop gains, the same for the three wheels.
         limit: Output limit (the wheel speed limit) in [rad/s].
+        averaged: The measurement is the mean speed over the last period (True) or instantaneous (False).
     """
 
     def __init__(
-        self, period: float, gains: PIDGains | None = None, limit: float = ROBOTINO4.wheel_speed_limit
+        self,
+        period: float,
+        gains: PIDGains | None = None,
+        limit: float = ROBOTINO4.wheel_speed_limit,
+        *,
+        averaged: bool = True,
     ) -> None:
         self.period = positive("pid_period", period)
         self.gains = gains or PIDGains()
         self.limit = positive("wheel speed limit", limit)
+        self.averaged = bool(averaged)
         tau = self.gains.model_tau
         self._a = math.exp(-self.period / tau) if tau > 0.0 else 0.0
+        # mean of the model's response over a period, per unit of (start value - target)
+        self._c = tau * (1.0 - self._a) / self.period if tau > 0.0 else 0.0
         self.reset()
 
     def reset(self, speeds: np.ndarray | None = None) -> None:
         """Forget the integral; the reference model starts at ``speeds`` [rad/s] (default rest)."""
         y0 = np.zeros(3) if speeds is None else finite_vector("speeds", speeds, 3)
         self._model = y0.copy()
+        self._model_mean = y0.copy()
         self._integral = np.zeros(3)
         self._last_meas: np.ndarray | None = None
         self._last_ref = np.zeros(3)
@@ -90,12 +105,13 @@ class WheelPID:
         return self._output.copy()
 
     def update(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray:
-        """One PID period: wheel speed set points [rad/s] from references and measured speeds [rad/s]."""
+        """One PID period: wheel speed set points [rad/s] from references and measured speeds [rad/s]
+        (the mean over the period just ended if ``averaged``)."""
         r = finite_vector("wheel speed reference", reference, 3)
         y = finite_vector("measured wheel speeds", measured, 3)
         g = self.gains
         if g.model_tau > 0.0:
-            model = self._model
+            model = self._model_mean if self.averaged else self._model
         else:
             model = g.model_gain * r
         e = model - y
@@ -110,7 +126,9 @@ class WheelPID:
         self._output = out
         # advance the reference model over the coming period with r held (exact ZOH discretisation)
         if g.model_tau > 0.0:
-            self._model = self._a * self._model + (1.0 - self._a) * g.model_gain * r
+            target = g.model_gain * r
+            self._model_mean = target + (self._model - target) * self._c
+            self._model = target + (self._model - target) * self._a
         return out.copy()
 
 

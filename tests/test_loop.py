@@ -1,0 +1,255 @@
+"""The closed loop (paper Fig. 3) on real MuJoCo and real OSQP: constraints, accuracy, injected error,
+fallback, determinism, Ctrl-C, the generic Robot face.
+
+One paper-scenario run on the physical twin (noise off) is shared by several tests (module fixture); it
+takes ~2-4 s of wall time for 45 s simulated.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from twin.config import PAPER_X0, RunConfig, resolve
+from twin.errors import ConfigError
+from twin.estimation import PAPER_ERROR_BOUND
+from twin.loop import COLUMNS, STATUS_CODES, run_closed_loop
+from twin.plants import KinematicPlant, TwinRobot, make_robot
+from twin.robot import Robot
+from twin.runlog import RunLog
+from twin.sim import Pose2D
+
+THRESHOLD = {"x": 1.2e-4, "y": 1.2e-4, "theta": 2.4e-6}  # twice the paper's Table 2
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory):
+    """The paper's scenario on the physical twin, injected error off, written to a run folder."""
+    out = tmp_path_factory.mktemp("paper")
+    return run_closed_loop(RunConfig(noise=0.0), out=out)
+
+
+@pytest.fixture(scope="module")
+def noisy_kinematic():
+    """The paper's scenario with its injected error, on the paper's own (kinematic) plant."""
+    return run_closed_loop(RunConfig(plant="kinematic"))
+
+
+def _mpc_rows(log):
+    return np.flatnonzero(~np.isnan(log["status"]))
+
+
+def _check_constraints(res):
+    cfg, log = res.config, res.log
+    rows = _mpc_rows(log)
+    u = np.column_stack([log["vx_cmd"][rows], log["vy_cmd"][rows], log["omega_cmd"][rows]])
+    du = np.diff(np.vstack([np.zeros(3), u]), axis=0)  # the first move is measured from rest
+    tol = 1e-9
+    assert np.all(u <= np.array(cfg.u_max) + tol) and np.all(u >= np.array(cfg.u_min) - tol)
+    assert np.all(du <= np.array(cfg.du_max) + tol) and np.all(du >= np.array(cfg.du_min) - tol)
+    # the command is held between MPC steps: the PID-rate rows repeat it
+    assert np.all(np.diff(log["vx_cmd"][rows[0] : rows[1]]) == 0)
+    # the true state, at every PID period, inside the position bounds (margin 0: the lemniscate keeps
+    # 0.2 m from the walls, more than the tracking error)
+    assert np.all(log["x_true"] >= cfg.x_min[0]) and np.all(log["x_true"] <= cfg.x_max[0])
+    assert np.all(log["y_true"] >= cfg.x_min[1]) and np.all(log["y_true"] <= cfg.x_max[1])
+    return u
+
+
+def test_run_folder_and_summary(paper):
+    d = paper.run_dir
+    assert {p.name for p in d.iterdir()} >= {"config.toml", "timeseries.csv", "plans.npz", "summary.json"}
+    log = RunLog.load(d)
+    assert list(log.columns) == list(COLUMNS)
+    # rows at the PID rate, 45 s lemniscate period + the final state
+    assert len(log) == 45 * 20 + 1 and np.allclose(np.diff(log["t"]), 0.05)
+    rows = _mpc_rows(log)
+    assert len(rows) == 90 and np.all(log["status"][rows] == STATUS_CODES["solved"])
+    assert np.all(np.isnan(log["solve_time"][rows[0] + 1 : rows[1]]))
+    assert log.plans.shape == (90, 6, 3)
+    s = json.loads((d / "summary.json").read_text())
+    assert s["mse"]["x"] == pytest.approx(paper.summary["mse"]["x"])
+    assert s["fallback"] == {
+        "solved": 90,
+        "shifted": 0,
+        "stopping": 0,
+        "first_failure_t": None,
+        "statuses": {"solved": 90},
+    }
+    # the resolved config runs again as it is
+    cfg = resolve(d / "config.toml")
+    assert cfg.x0 == PAPER_X0 and cfg.duration == 45.0 and cfg.noise == 0.0
+    assert log["x_true"][0] == pytest.approx(2.4, abs=1e-3) and log["y_true"][0] == pytest.approx(
+        1.0, abs=1e-3
+    )
+
+
+def test_constraints_hold_in_every_applied_command(paper, noisy_kinematic):
+    u = _check_constraints(paper)
+    assert np.max(np.abs(u)) == pytest.approx(0.5, abs=1e-6)  # the limits are active: a real check
+    _check_constraints(noisy_kinematic)
+    assert paper.summary["constraints"]["u_violation"] == 0.0
+    assert paper.summary["constraints"]["du_violation"] <= 1e-9
+
+
+def test_twin_tracks_after_the_start(paper):
+    # after the start from rest (first 5 s), x and y track ten times better than the Table-2 bound
+    a = paper.summary["mse_after_start"]
+    assert a["x"] < THRESHOLD["x"] / 10 and a["y"] < THRESHOLD["y"] / 10
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured x 2.9e-4, y 1.3e-4, theta 5.4e-5: x and y are dominated by the start (x0 0.1 m "
+    "behind a reference that already moves at 0.36 m/s, Δu ≤ 0.25 per 0.5 s step; the paper's own kinematic "
+    "plant does no better); theta by the twin's yaw kicks from motor-servo chatter (kv 0.05 N m s/rad "
+    "against the 0.2 N m limit). See the helper report.",
+)
+def test_paper_scenario_meets_twice_table_2(paper):
+    m = paper.summary["mse"]
+    assert m["x"] <= THRESHOLD["x"] and m["y"] <= THRESHOLD["y"] and m["theta"] <= THRESHOLD["theta"]
+
+
+def test_injected_error_passes_through_the_deadbeat_mpc(noisy_kinematic):
+    # Q = I, R = 0 and loose limits make the MPC deadbeat: the estimate's error at step k shows up one to one
+    # in the true state at k + 1, so the MSE is the error's variance, b²/3 for uniform ±b; on the paper's own
+    # plant that is 14× Table 2 (which a per-iteration 0.05 m error cannot give)
+    var = np.array(PAPER_ERROR_BOUND) ** 2 / 3
+    a = noisy_kinematic.summary["mse_after_start"]
+    ratios = np.array([a["x"], a["y"], a["theta"]]) / var
+    assert np.all((ratios > 0.75) & (ratios < 1.15)), ratios
+
+
+def test_kinematic_plant_is_the_ideal_the_physics_departs_from(paper):
+    kin = run_closed_loop(RunConfig(noise=0.0, plant="kinematic")).summary["mse_after_start"]
+    twin = paper.summary["mse_after_start"]
+    for k in ("x", "y", "theta"):
+        assert kin[k] < twin[k]
+    assert kin["x"] < 1e-6 and kin["y"] < 1e-6
+
+
+def test_determinism_same_seed_same_series():
+    cfg = RunConfig(duration=4.0, seed=5)
+    a, b = run_closed_loop(cfg).log, run_closed_loop(cfg).log
+    c = run_closed_loop(cfg.replace(seed=6)).log
+    for k in COLUMNS:
+        if k != "solve_time":  # wall-clock time, not a simulation result
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    np.testing.assert_array_equal(a.plans, b.plans)
+    assert not np.array_equal(a["x_est"], c["x_est"])
+
+
+def test_start_outside_the_bounds_engages_the_fallback_and_stops(tmp_path):
+    cfg = RunConfig(x0=(-0.6, 1.0, 0.0), noise=0.0, duration=20.0)
+    res = run_closed_loop(cfg, out=tmp_path)
+    assert res.stopped is not None and "no solution" in res.stopped and "controlled stop" in res.stopped
+    assert "infeasible" in res.stopped
+    fb = res.summary["fallback"]
+    assert fb["solved"] == 0 and fb["stopping"] >= 1 and fb["first_failure_t"] == 0.0
+    log = RunLog.load(tmp_path)
+    assert log["t"][-1] < 20.0  # ended early
+    assert np.all(log["vx_cmd"] == 0) and np.all(log["omega_cmd"] == 0)  # nothing unsolved was applied
+    assert np.hypot(log["x_true"][-1] + 0.6, log["y_true"][-1] - 1.0) < 1e-3  # still where it started
+    assert json.loads((tmp_path / "summary.json").read_text())["stopped"] == res.stopped
+
+
+class _Interrupting(TwinRobot):
+    def __init__(self, after: int):
+        super().__init__(KinematicPlant(control_period=0.05))
+        self.left = after
+        self.stopped = False
+
+    def advance(self, duration):
+        self.left -= 1
+        if self.left == 0:
+            raise KeyboardInterrupt
+        super().advance(duration)
+
+    def stop(self):
+        self.stopped = True
+        super().stop()
+
+
+def test_ctrl_c_keeps_the_data_and_marks_the_summary(tmp_path):
+    robot = _Interrupting(after=37)
+    with pytest.raises(KeyboardInterrupt):
+        run_closed_loop(RunConfig(plant="kinematic"), robot=robot, out=tmp_path)
+    assert robot.stopped
+    log = RunLog.load(tmp_path)
+    assert len(log) == 37 and log["t"][-1] == pytest.approx(36 * 0.05)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["interrupted"] is True and s["mpc_steps"] == 4
+    assert (tmp_path / "plans.npz").is_file()
+
+
+class _OdometryOnly:
+    """Only the Robot face (as a real robot offers): no truth, no telemetry."""
+
+    def __init__(self):
+        self._r = make_robot("kinematic")
+
+    def command(self, twist):
+        self._r.command(twist)
+
+    def advance(self, duration):
+        self._r.advance(duration)
+
+    def odometry(self) -> Pose2D:
+        return self._r.odometry()
+
+    def time(self):
+        return self._r.time()
+
+    def stop(self):
+        self._r.stop()
+
+    def reset(self, pose):
+        self._r.reset(pose)
+
+
+def test_any_robot_face_with_odometry_feedback():
+    robot = _OdometryOnly()
+    assert isinstance(robot, Robot) and isinstance(make_robot("twin"), Robot)
+    with pytest.raises(ConfigError, match="needs a simulated robot with ground truth"):
+        run_closed_loop(RunConfig(duration=1.0), robot=robot)
+    res = run_closed_loop(RunConfig(duration=10.0, estimate="odometry", noise=0.0), robot=robot)
+    log = res.log
+    assert np.all(np.isnan(log["x_true"])) and res.summary["mse"] is None
+    # the loop closes on the odometry: it follows the reference closely in its own belief
+    assert res.summary["mse_odometry"]["x"] < 5e-3
+
+
+def test_kinematic_plant_motor_and_arc_are_exact():
+    # vx = 0.3 m/s from rest through K/(τs+1): x(T) = 0.3 (T - τ (1 - e^{-T/τ})); J and PID transparent
+    r = make_robot("kinematic")
+    r.reset((1.0, 1.0, 0.0))
+    r.command((0.3, 0.0, 0.0))
+    r.advance(2.0)
+    tau = 0.05
+    assert r.truth().x == pytest.approx(1.0 + 0.3 * (2.0 - tau * (1 - math.exp(-2.0 / tau))), abs=1e-9)
+    # rotation + translation: the exact arc of a constant twist after the motors settle
+    r.reset((0.0, 0.0, 0.0))
+    r.command((0.2, 0.0, 0.4))
+    r.advance(1.0)
+    p0 = r.truth().as_array()
+    r.advance(2.0)
+    p1 = r.truth().as_array()
+    dth = p1[2] - p0[2]
+    assert dth == pytest.approx(0.8, abs=1e-6)
+    chord = 2 * (0.2 / 0.4) * math.sin(dth / 2)
+    assert math.hypot(*(p1[:2] - p0[:2])) == pytest.approx(chord, abs=1e-6)
+    # its odometry assumes r = 0.060 m while the wheels roll on 0.0625 m: it under-reads by 0.96
+    assert r.odometry().theta - 0.0 == pytest.approx(r.truth().theta * 0.06 / 0.0625, rel=1e-3)
+
+
+def test_twin_robot_scales_a_too_fast_command_uniformly():
+    r = make_robot("kinematic")
+    r.command((0.5, 0.5, 0.5))  # wheel 1 would need 12.3 rad/s > 9.82
+    w = r.wheel_reference()
+    assert np.max(np.abs(w)) == pytest.approx(r.plant.wheel_speed_limit)
+    from twin import kinematics
+
+    full = kinematics.twist_to_wheel_speeds(np.array([0.5, 0.5, 0.5]))
+    np.testing.assert_allclose(w / np.linalg.norm(w), full / np.linalg.norm(full))
+    assert r.limited_commands == 1

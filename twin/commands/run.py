@@ -1,0 +1,197 @@
+"""``twin run``: the paper's multilayer control stack in closed loop, headless; prints the MSE beside Table 2.
+
+With no options: the paper's scenario (§3.2): LPV-MPC, Ts 0.5 s, Hp 5, Q = I, R = 0, |u| ≤ 0.5, |Δu| ≤ 0.25,
+0 ≤ x ≤ 5 m, 0 ≤ y ≤ 2 m, x0 = (2.4, 1, 0.6747), the lemniscate for one period, on the physical twin, the MPC
+seeing ground truth + the injected error. Options override ``--config FILE.toml``, which overrides the
+defaults (`twin.config`). Writes a run folder (`twin.loop`) plus ``run.rrd`` and the figures (`twin.viz`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from twin import config as run_config
+from twin.cli import Summary
+from twin.errors import ConfigError
+from twin.estimation import DISTRIBUTIONS, SOURCES
+from twin.loop import PAPER_MSE, SUMMARY_FILE, RunResult, run_closed_loop
+from twin.plants import PLANTS
+from twin.runlog import RunLog
+
+NAME = "run"
+HELP = "run the paper's control stack (MPC -> J -> wheel PID) in closed loop; prints MSE vs the paper"
+RUNS_DIR = Path("runs")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = (
+        "With no options: the paper's scenario on the physical twin. Numbers are in SI units. "
+        "CLI options override --config, which overrides the defaults."
+    )
+    p.add_argument("--controller", help=f"MPC variant: {', '.join(run_config.CONTROLLERS)} (default lpv)")
+    p.add_argument("--plant", help=f"{', '.join(PLANTS)} (default twin: MuJoCo physics)")
+    p.add_argument(
+        "--trajectory", help=f"reference: {', '.join(run_config.TRAJECTORIES)} (default lemniscate)"
+    )
+    p.add_argument("--period", metavar="S", help="period of the lemniscate/circle reference in [s]")
+    p.add_argument("--ts", metavar="S", help="MPC period Ts in [s] (default 0.5)")
+    p.add_argument("--horizon", metavar="HP", help="prediction horizon Hp in MPC steps (default 5)")
+    p.add_argument("--pid-period", metavar="S", help="wheel PID period in [s] (default Ts/10)")
+    p.add_argument(
+        "--noise",
+        metavar="SCALE",
+        help="injected estimation error: 'paper' (= 1, default: ±0.05 m, ±0.05 m, ±2°), 'off' (= 0), "
+        "or a scale",
+    )
+    p.add_argument("--noise-distribution", help=f"{', '.join(DISTRIBUTIONS)} (default uniform in ±bound)")
+    p.add_argument("--estimate", help=f"what the MPC sees (+ error): {', '.join(SOURCES)} (default truth)")
+    p.add_argument("--duration", metavar="S", help="simulated time in [s] (default one reference period)")
+    p.add_argument("--seed", metavar="N", help="seed of the injected error (default 0)")
+    p.add_argument("--x0", nargs=3, metavar=("X", "Y", "THETA"), help="initial pose in [m, m, rad]")
+    p.add_argument("--config", type=Path, metavar="FILE.toml", help="run configuration file (TOML)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="run folder (default runs/<timestamp>)")
+    p.add_argument("--no-record", action="store_true", help="skip run.rrd and the figures")
+    p.add_argument("--spawn", action="store_true", help="open a rerun viewer on the recording at the end")
+
+
+def _number(name: str, text: str | None, kind: type = float) -> Any:
+    if text is None:
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise ConfigError(f"--{name} must be a number, got {text!r}") from None
+    if kind is int:
+        if not math.isfinite(v) or not v.is_integer():
+            raise ConfigError(f"--{name} must be an integer, got {text!r}")
+        return int(v)
+    return v
+
+
+def _noise(text: str | None) -> float | None:
+    if text is None:
+        return None
+    t = text.strip().lower()
+    if t in ("off", "none", "no"):
+        return 0.0
+    if t == "paper":
+        return 1.0
+    try:
+        return float(t)
+    except ValueError:
+        raise ConfigError(f"--noise must be 'paper', 'off' or a scale >= 0, got {text!r}") from None
+
+
+def overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The run-config fields the command line sets (None = not given)."""
+    ov: dict[str, Any] = {
+        "controller": args.controller,
+        "plant": args.plant,
+        "trajectory": args.trajectory,
+        "ts": _number("ts", args.ts),
+        "horizon": _number("horizon", args.horizon, int),
+        "pid_period": _number("pid-period", args.pid_period),
+        "noise": _noise(args.noise),
+        "noise_distribution": args.noise_distribution,
+        "estimate": args.estimate,
+        "duration": _number("duration", args.duration),
+        "seed": _number("seed", args.seed, int),
+        "x0": None if args.x0 is None else tuple(_number("x0", v) for v in args.x0),
+    }
+    if args.period is not None:
+        ov["trajectory_params"] = {"period": _number("period", args.period)}
+    return ov
+
+
+def _default_out() -> Path:
+    base = RUNS_DIR / datetime.now().strftime("%Y%m%d-%H%M%S")
+    out, n = base, 1
+    while out.exists():
+        n += 1
+        out = base.with_name(f"{base.name}-{n}")
+    return out
+
+
+def _record(run_dir: Path, result: RunResult | None, spawn: bool) -> tuple[list[str], str | None]:
+    """run.rrd and figures; returns (file names, note if skipped)."""
+    try:
+        from twin.viz import write_run_outputs
+    except ImportError as e:
+        return [], f"recording skipped: twin.viz is not available ({e})"
+    log = result.log if result is not None else RunLog.load(run_dir)
+    files = write_run_outputs(run_dir, log, spawn=spawn)
+    return sorted(files), None
+
+
+def _fmt_table(s: dict[str, Any]) -> list[str]:
+    m, a = s.get("mse"), s.get("mse_after_start")
+    if m is None:
+        return ["  MSE: no ground truth on this robot"]
+    lines = ["  MSE at the MPC instants   this run      paper (Table 2)   ratio     after the first 5 s"]
+    for key, unit in (("x", "m²"), ("y", "m²"), ("theta", "rad²")):
+        ratio = m[key] / PAPER_MSE[key]
+        lines.append(
+            f"    {key:<5} [{unit:<4}]            {m[key]:.4e}    {PAPER_MSE[key]:.4e}        {ratio:7.2f}   "
+            f"{a[key]:.4e}"
+        )
+    return lines
+
+
+def run(args: argparse.Namespace) -> Summary:
+    cfg = run_config.resolve(args.config, overrides(args))
+    out = args.out if args.out is not None else _default_out()
+    result: RunResult | None = None
+    record_note = None
+    files: list[str] = []
+    try:
+        result = run_closed_loop(cfg, out=out, show_progress=True)
+    finally:
+        if not args.no_record and (out / "timeseries.csv").is_file():
+            try:
+                files, record_note = _record(out, result, args.spawn)
+            except Exception as e:  # the recording must never cost the run's data
+                record_note = f"recording failed: {type(e).__name__}: {e}"
+            if record_note and result is None:
+                print(f"twin run: {record_note}", file=sys.stderr)
+    s = result.summary
+    noise = "off" if cfg.noise == 0 else f"{cfg.noise:g} × paper ({cfg.noise_distribution})"
+    c, st, fb, tm = s["constraints"], s["solve_time"], s["fallback"], s["timing"]
+    lines = [
+        f"twin run: {cfg.controller.upper()}-MPC on the {cfg.plant} plant, {cfg.trajectory}, "
+        f"Ts {cfg.ts:g} s, Hp {cfg.horizon}, PID {cfg.resolved_pid_period:g} s, "
+        f"{s['duration']:.1f} s simulated",
+        f"  estimate: {cfg.estimate} + injected error {noise}, seed {cfg.seed}",
+        *_fmt_table(s),
+    ]
+    if st:
+        lines.append(
+            f"  MPC solve time p50 {st['p50'] * 1e3:.3f} ms, p99 {st['p99'] * 1e3:.3f} ms; "
+            f"{fb['solved']} solved, {fb['shifted']} shifted, {fb['stopping']} stopping"
+        )
+    if c.get("u_max") is not None:
+        umax = max(max(abs(v) for v in c["u_max"]), max(abs(v) for v in c["u_min"]))
+        dumax = max(max(abs(v) for v in c["du_max"]), max(abs(v) for v in c["du_min"]))
+        lines.append(f"  applied |u| ≤ {umax:.3f}, |Δu| ≤ {dumax:.3f} per MPC step")
+    if "position_violation" in c:
+        pmin, pmax = c["position_min"], c["position_max"]
+        lines.append(
+            f"  true path x {pmin[0]:.3f}..{pmax[0]:.3f} m, y {pmin[1]:.3f}..{pmax[1]:.3f} m "
+            f"(bounds {cfg.x_min[0]:g}..{cfg.x_max[0]:g}, {cfg.x_min[1]:g}..{cfg.x_max[1]:g})"
+        )
+    lines.append(f"  wall {tm['wall_s']:.2f} s = {tm['real_time_factor']:.1f}× real time")
+    if result.stopped:
+        lines.append(f"  STOPPED: {result.stopped}")
+    lines.append(f"  run folder: {out}" + (f" ({', '.join(files)})" if files else ""))
+    if record_note:
+        lines.append(f"  {record_note}")
+    data = dict(s)
+    data["run_dir"] = str(out)
+    data["summary_file"] = str(out / SUMMARY_FILE)
+    data["outputs"] = files
+    data["record_note"] = record_note
+    return Summary("\n".join(lines), data, exit_code=1 if result.stopped else 0)
