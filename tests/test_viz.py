@@ -286,6 +286,34 @@ def test_sigint_leaves_a_readable_recording_of_what_ran(tmp_path):
         assert (tmp_path / name).stat().st_size > 10_000
 
 
+def test_twin_run_interrupted_keeps_a_readable_recording(tmp_path):
+    """The real thing: ``twin run`` (paper's scenario on the physical twin), Ctrl-C part way."""
+    pytest.importorskip("twin.commands.run")
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "twin.cli", "run", "--duration", "600", "--out", str(out)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    csv = out / TIMESERIES
+    deadline = time.monotonic() + 60
+    while not (csv.is_file() and csv.read_text().count("\n") > 100):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"twin run ended or stalled: {proc.communicate()[1][-2000:]}")
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err
+    log = RunLog.load(out)
+    assert len(log) > 100
+    info = read_recording(out / "run.rrd")
+    assert info.samples == len(log)
+    assert info.rows["/world/robot"] == len(log)
+    assert info.rows["/world/plan"] == len(log.plan_times) > 0
+    for name in RUN_FIGURES:
+        assert _png_size(out / name) == figures.SIZE_PX
+
+
 def test_a_second_ctrl_c_waits_for_the_files(tmp_path):
     z = np.zeros(10)
     log = RunLog({"t": np.arange(10) * 0.1, "x_odom": np.arange(10.0), "y_odom": z, "theta_odom": z})
@@ -370,6 +398,11 @@ def test_view_makes_a_missing_recording_and_rejects_non_runs(run, tmp_path, caps
     (tmp_path / TIMESERIES).write_bytes((d / TIMESERIES).read_bytes())
     code, data = _view(capsys, str(tmp_path), "--no-open")
     assert code == 0 and data["made_from_timeseries"] is True and data["samples"] == len(cols["t"])
+    mirror = tmp_path / "mirror"
+    mirror.mkdir()
+    (mirror / "mirror.rrd").write_bytes((d / "run.rrd").read_bytes())
+    code, data = _view(capsys, str(mirror), "--no-open")
+    assert code == 0 and data["file"].endswith("mirror.rrd") and data["samples"] == len(cols["t"])
     assert cli.main(["view", str(tmp_path / "nothing")]) == 2
     assert "does not exist" in capsys.readouterr().err
     empty = tmp_path / "empty"

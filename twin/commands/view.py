@@ -2,7 +2,8 @@
 
 Without a display it says so and prints the command to open the file elsewhere (exit code 1); ``--web``
 serves it to a browser on 127.0.0.1 instead, ``--no-open`` only describes the file. A run folder with a
-``timeseries.csv`` but no ``run.rrd`` (e.g. from before the recorder existed) gets its recording made first.
+``timeseries.csv`` but no ``.rrd`` (e.g. from before the recorder existed) gets its recording made first; a
+folder with one other recording (``twin mirror``'s ``mirror.rrd``) opens that.
 """
 
 from __future__ import annotations
@@ -51,6 +52,12 @@ def _resolve(target: Path) -> tuple[Path, bool]:
     rrd = target / RRD_NAME
     if rrd.is_file():
         return rrd, False
+    others = sorted(target.glob("*.rrd"))
+    if len(others) == 1:  # e.g. twin mirror's mirror.rrd
+        return others[0], False
+    if len(others) > 1:
+        names = ", ".join(o.name for o in others)
+        raise ConfigError(f"{str(target)!r} holds several recordings ({names}); name the .rrd file to open")
     if (target / TIMESERIES).is_file():
         return record_runs(rrd, {"": RunLog.load(target)}), True
     raise ConfigError(f"{str(target)!r} is not a run folder: it has neither {RRD_NAME} nor {TIMESERIES}")
