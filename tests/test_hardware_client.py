@@ -351,3 +351,17 @@ def test_first_reading_is_zero_and_maps_to_start_pose(thread_errors):
     # robot x (forward at heading 0 in its frame) maps to +y at start heading π/2
     assert p1.x == pytest.approx(1.0, abs=1e-9)
     assert p1.y - 2.0 == pytest.approx(VALID_SPEED * 0.5, abs=0.05)
+
+
+def test_ctrl_c_inside_the_client_sends_zero_and_is_recorded(thread_errors):
+    with FakeRobot("none") as robot:
+        client = RobotinoClient(robot.url)
+        with pytest.raises(KeyboardInterrupt), client:
+            client.command([0.3, 0.0, 0.0])
+            client.advance(0.2)
+            raise KeyboardInterrupt
+        assert client.fault is not None and client.fault.kind == "interrupted"
+        with robot.lock:
+            last = robot.commands[-1][1]
+            moving = sum(1 for _, c in robot.commands if c == [0.3, 0.0, 0.0])
+    assert moving >= 3 and last == [0.0, 0.0, 0.0]

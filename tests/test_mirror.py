@@ -118,3 +118,42 @@ def test_mirror_cli_errors(tmp_path, capsys):
     assert main(["mirror", "--robot", url, "--out", str(tmp_path / "y"), "--duration", "1"]) == 2
     err = capsys.readouterr().err
     assert "connection" in err and "Traceback" not in err
+
+
+def test_ctrl_c_on_twin_mirror_stops_the_robot_and_keeps_the_data(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "interrupted"
+    with TwinServer(start_pose=PAPER_X0) as srv:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "twin.cli", "mirror", "--robot", srv.url, "--duration", "20",
+             "--out", str(out), "--no-record", "--json"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        try:
+            deadline = time.monotonic() + 30.0
+            # wait until the robot is really being driven, then interrupt
+            while time.monotonic() < deadline and max(abs(v) for v in srv.state().command) == 0.0:
+                time.sleep(0.05)
+            time.sleep(1.0)
+            assert max(abs(v) for v in srv.state().command) > 0.0
+            proc.send_signal(signal.SIGINT)
+            stdout, _ = proc.communicate(timeout=30)
+            t_exit = time.perf_counter()
+        finally:
+            proc.kill()
+        # stopped by the client's zero command, not by the watchdog
+        assert srv.state().command == (0.0, 0.0, 0.0)
+        assert srv.last_command_time < t_exit
+        assert srv.stats().watchdog_stops == 0
+    assert proc.returncode == 130
+    report = json.loads(stdout)
+    assert report["interrupted"] is True
+    real = RunLog.load(out / "real")
+    twin = RunLog.load(out / "twin")
+    assert len(real) > 10 and len(twin) > 50
+    assert abs(real["t"][-1] - twin["t"][-1]) < 0.2
+    assert json.loads((out / "real" / "summary.json").read_text())["interrupted"] is True
