@@ -103,6 +103,7 @@ BAD = [
     ("POST", protocol.ODOMETRY, "[0, 0, 0]", 405, "GET"),
     ("GET", "/data/nothing", None, 404, "unknown path"),
     ("DELETE", protocol.OMNIDRIVE, None, 405, "POST or PUT"),
+    ("FOO", protocol.ODOMETRY, None, 405, "not supported"),
 ]
 
 

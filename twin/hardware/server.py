@@ -489,6 +489,20 @@ def _make_handler(server: TwinServer) -> type[BaseHTTPRequestHandler]:
         do_PUT = _handle
         do_DELETE = _handle
         do_PATCH = _handle
+        do_OPTIONS = _handle
+
+        def send_error(self, code: int, message: str | None = None, explain: str | None = None) -> None:
+            # errors raised by http.server itself (bad request line, unknown method, oversized headers):
+            # answer them in JSON like ours, and an unsupported method as 405, not 501
+            server._count("requests")
+            server._count("bad_requests")
+            if code == 501:
+                code, message = 405, f"method {self.command!r} is not supported; use GET, POST or PUT"
+            self.close_connection = True
+            try:
+                self._reply(code, {"error": message or explain or "bad request"}, {"Connection": "close"})
+            except OSError:
+                pass
 
         def log_message(self, format: str, *args: Any) -> None:
             pass
