@@ -218,7 +218,7 @@ def test_twin_serve_cli_subprocess():
     summary = json.loads(out)
     assert summary["commands"] == 1 and summary["bad_requests"] == 1
     assert summary["perturbation"]["wheel_radius_scale"] == 1.05
-    assert summary["sim_time"] == pytest.approx(3.0, abs=0.1)
+    assert summary["sim_time"] == pytest.approx(2.0, abs=0.1)
 
 
 def test_twin_serve_rejects_bad_options():

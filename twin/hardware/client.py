@@ -428,6 +428,7 @@ class RobotinoClient:
         period = 1.0 / self.command_rate
         try:
             while not self._done.is_set():
+                self._wake.clear()  # before reading: a set point arriving during the send wakes us again
                 with self._lock:
                     sp = self._setpoint.copy()
                     expired = self.time() > self._hold_until
@@ -436,7 +437,6 @@ class RobotinoClient:
                 if not self._send(session, sp):
                     break
                 self._wake.wait(period)
-                self._wake.clear()
             # a fault or close: stop the robot before leaving
             self._send_zero(session)
         finally:
