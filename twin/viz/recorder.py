@@ -221,7 +221,8 @@ class _RunLogger:
 
     def scalar(
         self, group: str, path: str, values: np.ndarray, series: str, color: tuple, *, points: bool = False
-    ):
+    ) -> None:
+        """One plotted series: its finite samples on the timeline, its name and colour as static style."""
         ok = np.isfinite(values)
         if not ok.any():
             return
@@ -264,7 +265,7 @@ class _RunLogger:
             self.scalar("solve_time", f"{P}/mpc/solve_time", v * 1e3, "solve time [ms]", self.color("plan"))
         if (v := _column(log, "status")) is not None:
             self.scalar("status", f"{P}/mpc/status", v, "status", self.color("plan"), points=True)
-        for n in range(1, 10):
+        for n in range(1, len(self.p.distance_sensor_angles_deg) + 1):
             if (v := _column(log, f"ir{n}")) is not None:
                 self.scalar(
                     "ir", f"{P}/ir/ir{n}", v, f"ir{n}", _tint((30 * n, 120, 255 - 25 * n, 255), self.i)
