@@ -77,9 +77,18 @@ def test_twist_ground_truth_and_gyro(twin):
     np.testing.assert_allclose(twin.twist(), [0.2, -0.1, 0.4], atol=0.01)
     s = twin.sensors()
     assert s.gyro[2] == pytest.approx(0.4, abs=0.01)
-    assert s.accelerometer[2] == pytest.approx(9.81, abs=0.3)
     np.testing.assert_allclose(s.wheel_speeds, twin.wheel_speeds())
     np.testing.assert_allclose(s.wheel_speeds, kinematics.twist_to_wheel_speeds([0.2, -0.1, 0.4]), atol=0.1)
+    # the accelerometer feels every roller hand-over; its mean over 0.5 s is gravity plus the centripetal
+    # acceleration v·ω towards the turn centre
+    acc = []
+    for _ in range(50):
+        twin.step_twist([0.2, -0.1, 0.4])
+        acc.append(twin.sensors().accelerometer)
+    acc = np.mean(acc, axis=0)
+    assert acc[2] == pytest.approx(9.81, abs=0.05)
+    v = np.array([0.2, -0.1])
+    np.testing.assert_allclose(acc[:2], 0.4 * np.array([-v[1], v[0]]), atol=0.02)
 
 
 def test_distance_sensor_sees_a_box_at_its_distance():

@@ -21,7 +21,9 @@
     envelope is round and the robot does not bob or drift (sphere rollers drift; see reference §5).
 
   Contacts: every robot geom has contype 1 / conaffinity 0, the floor and obstacles 1 / 1, so robot
-  geoms touch the world but never each other.
+  geoms touch the world but never each other. Roller-floor contacts use solref 0.0125 s (set on the rollers
+  and on the floor, so MuJoCo's mixing leaves it at that): with the default 0.02 s the tangential contact
+  compliance and the motor servo rang at every command change (20-30 mrad of heading per 0.5 s step).
 
   Motors: velocity servos at the motor shaft (gear 32 : 1) behind a first-order set-point filter that stands
   for the motor's embedded speed controller. ctrl is the motor speed set point in rad/s, limited to
@@ -42,7 +44,7 @@
       <default class="collision">
         <geom group="3" density="0"/>
         <default class="roller">
-          <geom type="capsule" size="0.0125 0.004925" zaxis="0 1 0" mass="0.01" condim="3" friction="0.9 0.005 0.0001"
+          <geom type="capsule" size="0.0125 0.004925" zaxis="0 1 0" mass="0.01" condim="3" friction="0.9 0.005 0.0001" solref="0.0125 1"
                 rgba="0.15 0.15 0.15 1" group="1"/>
         </default>
       </default>
@@ -54,9 +56,11 @@
       </default>
       <!-- motor + its embedded speed controller: the set point passes a first-order lag (the identified
            response of paper §3.1.2, tau = 0.05 s) into a stiff velocity servo at the motor shaft,
-           torque = kv (set point - gear * wheel speed), limited to +-0.2 N m (6.4 N m at the wheel). -->
+           torque = kv (set point - gear * wheel speed), kv = 0.01 N m s/rad (10 N m s/rad at the wheel),
+           limited to +-0.2 N m (6.4 N m at the wheel). A stiffer servo rings against the contact
+           compliance; a softer one leaves a load-dependent speed error that turns the robot. -->
       <default class="motor">
-        <general gear="32" dyntype="filterexact" dynprm="0.05" gainprm="0.05" biastype="affine" biasprm="0 0 -0.05"
+        <general gear="32" dyntype="filterexact" dynprm="0.05" gainprm="0.01" biastype="affine" biasprm="0 0 -0.01"
                  ctrlrange="-314.159265 314.159265" forcerange="-0.2 0.2"/>
       </default>
     </default>

@@ -20,6 +20,6 @@
   <worldbody>
     <light pos="2.5 1 3" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" pos="2.5 1 0" size="3 2 0.05" material="floor"
-          contype="1" conaffinity="1" friction="1 0.005 0.0001"/>
+          contype="1" conaffinity="1" friction="1 0.005 0.0001" solref="0.0125 1"/>
   </worldbody>
 </mujoco>
