@@ -365,3 +365,18 @@ def test_ctrl_c_inside_the_client_sends_zero_and_is_recorded(thread_errors):
             last = robot.commands[-1][1]
             moving = sum(1 for _, c in robot.commands if c == [0.3, 0.0, 0.0])
     assert moving >= 3 and last == [0.0, 0.0, 0.0]
+
+
+def test_invalid_sensor_answer_is_a_fault_too(thread_errors):
+    # the fake robot answers /data/distancesensorarray with [] (not 9 numbers) and the bumper correctly
+    with FakeRobot("none") as robot, RobotinoClient(robot.url) as client:
+        assert client.bumper() is False
+        client.command([0.2, 0.0, 0.0])
+        client.advance(0.2)
+        with pytest.raises(RobotFault) as e:
+            client.distances()
+        assert e.value.fault.kind == "shape" and e.value.fault.endpoint == protocol.DISTANCES
+        assert np.all(client.setpoint() == 0.0)
+        time.sleep(0.15)
+        with robot.lock:
+            assert robot.commands[-1][1] == [0.0, 0.0, 0.0]

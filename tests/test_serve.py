@@ -41,6 +41,12 @@ def test_client_drives_the_served_twin_and_odometry_agrees(server):
         client.advance(0.4)
         samples = client.samples()
         at_rest = client.odometry()
+        # the other endpoints through the client, validated
+        assert client.bumper() is False
+        lo, hi = ROBOTINO4.distance_sensor_range
+        assert np.all((client.distances() >= lo) & (client.distances() <= hi))
+        assert client.power().fields["simulated"] is True
+        assert client.fault is None
     truth = server.state().truth
     moved = math.hypot(truth[0], truth[1])
     # the served twin moved about as commanded (1.5 s at |v| = 0.316 m/s, minus the motor lag)
@@ -190,7 +196,7 @@ def test_twin_serve_cli_subprocess():
             "--port",
             "0",
             "--duration",
-            "3",
+            "2",
             "--json",
             "--wheel-radius-scale",
             "1.05",
