@@ -29,7 +29,7 @@ def _cfg(duration: float = DURATION):
 
 
 def _mirror(tmp_path, name, perturbation=None, duration=DURATION):
-    # the served twin starts where the run starts, so both twins see the floor at the same heading
+    # the served twin starts where the run starts (not needed: the mirror maps its truth to the run frame)
     with TwinServer(start_pose=PAPER_X0, perturbation=perturbation) as srv:
         res = run_mirror(srv.url, _cfg(duration), tmp_path / name)
         served = srv.stats()
