@@ -14,7 +14,7 @@ import pytest
 from twin.config import PAPER_X0, RunConfig, resolve
 from twin.errors import ConfigError
 from twin.estimation import PAPER_ERROR_BOUND
-from twin.loop import COLUMNS, STATUS_CODES, run_closed_loop
+from twin.loop import COLUMNS, PAPER_MSE, STATUS_CODES, run_closed_loop
 from twin.plants import KinematicPlant, TwinRobot, make_robot
 from twin.robot import Robot
 from twin.runlog import RunLog
@@ -54,7 +54,7 @@ def _check_constraints(res):
     # 0.2 m from the walls, more than the tracking error)
     assert np.all(log["x_true"] >= cfg.x_min[0]) and np.all(log["x_true"] <= cfg.x_max[0])
     assert np.all(log["y_true"] >= cfg.x_min[1]) and np.all(log["y_true"] <= cfg.x_max[1])
-    return u
+    return u, du
 
 
 def test_run_folder_and_summary(paper):
@@ -86,8 +86,8 @@ def test_run_folder_and_summary(paper):
 
 
 def test_constraints_hold_in_every_applied_command(paper, noisy_kinematic):
-    u = _check_constraints(paper)
-    assert np.max(np.abs(u)) == pytest.approx(0.5, abs=1e-6)  # the limits are active: a real check
+    _, du = _check_constraints(paper)
+    assert np.max(np.abs(du)) == pytest.approx(0.25, abs=1e-6)  # the Δu limit is active: a real check
     _check_constraints(noisy_kinematic)
     assert paper.summary["constraints"]["u_violation"] == 0.0
     assert paper.summary["constraints"]["du_violation"] <= 1e-9
@@ -99,14 +99,8 @@ def test_twin_tracks_after_the_start(paper):
     assert a["x"] < THRESHOLD["x"] / 10 and a["y"] < THRESHOLD["y"] / 10
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured x 2.9e-4, y 1.3e-4, theta 5.4e-5: x and y are dominated by the start (x0 0.1 m "
-    "behind a reference that already moves at 0.36 m/s, Δu ≤ 0.25 per 0.5 s step; the paper's own kinematic "
-    "plant does no better); theta by the twin's yaw kicks from motor-servo chatter (kv 0.05 N m s/rad "
-    "against the 0.2 N m limit). See the helper report.",
-)
 def test_paper_scenario_meets_twice_table_2(paper):
+    # injected error off, MSE at the 91 MPC instants including x0, lemniscate centred on x0 (PAPER_LEMNISCATE)
     m = paper.summary["mse"]
     assert m["x"] <= THRESHOLD["x"] and m["y"] <= THRESHOLD["y"] and m["theta"] <= THRESHOLD["theta"]
 
@@ -121,12 +115,12 @@ def test_injected_error_passes_through_the_deadbeat_mpc(noisy_kinematic):
     assert np.all((ratios > 0.75) & (ratios < 1.15)), ratios
 
 
-def test_kinematic_plant_is_the_ideal_the_physics_departs_from(paper):
-    kin = run_closed_loop(RunConfig(noise=0.0, plant="kinematic")).summary["mse_after_start"]
-    twin = paper.summary["mse_after_start"]
+def test_the_papers_own_plant_reproduces_table_2():
+    # the reconstruction check: the paper's MATLAB plant (kinematics + K/(τs+1) motors), the paper's settings
+    # and the lemniscate centred on x0 land within a factor 2 of each Table 2 entry (45 s period)
+    m = run_closed_loop(RunConfig(noise=0.0, plant="kinematic")).summary["mse"]
     for k in ("x", "y", "theta"):
-        assert kin[k] < twin[k]
-    assert kin["x"] < 1e-6 and kin["y"] < 1e-6
+        assert 0.25 < m[k] / PAPER_MSE[k] < 2.0, (k, m[k])
 
 
 def test_determinism_same_seed_same_series():

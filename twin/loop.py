@@ -96,7 +96,7 @@ def _make_reference(cfg: RunConfig) -> Any:
     from twin.planning import make_reference
 
     try:
-        return make_reference(cfg.trajectory, **cfg.trajectory_params)
+        return make_reference(cfg.trajectory, **cfg.reference_params())
     except TypeError as e:
         raise ConfigError(f"trajectory_params for {cfg.trajectory!r}: {e}") from None
 
@@ -108,10 +108,11 @@ def _make_mpc(cfg: RunConfig) -> Any:
 
 
 def resolve_start(cfg: RunConfig, reference: Any) -> np.ndarray:
-    """Initial pose: ``cfg.x0``, else the paper's x0 on the lemniscate (any period), else the reference's."""
+    """Initial pose: ``cfg.x0``, else the paper's x0 on the paper's lemniscate (any period or heading; it
+    is that lemniscate's initial pose to 4e-5 rad), else the reference's initial pose."""
     if cfg.x0 is not None:
         return np.array(cfg.x0, dtype=float)
-    if cfg.trajectory == "lemniscate" and set(cfg.trajectory_params) <= {"period"}:
+    if cfg.trajectory == "lemniscate" and set(cfg.trajectory_params) <= {"period", "heading"}:
         return np.array(PAPER_X0)
     p = reference.initial_pose
     return np.asarray(p.as_array() if hasattr(p, "as_array") else p, dtype=float)
@@ -168,7 +169,12 @@ def run_closed_loop(
     writer = None
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
-        resolved = cfg.to_dict() | {"x0": x0.tolist(), "duration": duration, "pid_period": pid_period}
+        resolved = cfg.to_dict() | {
+            "x0": x0.tolist(),
+            "duration": duration,
+            "pid_period": pid_period,
+            "trajectory_params": cfg.reference_params(),
+        }
         (run_dir / CONFIG_FILE).write_text(to_toml(resolved))
         writer = RunWriter(run_dir, list(COLUMNS))
 
