@@ -141,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
             serve.kill()
 
     def rt(a: dict, b: dict) -> float:
-        return (b["sim_time"] - a["sim_time"]) / (b["wall_time"] - a["wall_time"])
+        # both times of the same published state: no sampling jitter from when the status was asked
+        return (b["sim_time"] - a["sim_time"]) / (b["state_wall_time"] - a["state_wall_time"])
 
     report = {
         "duration_s": duration,

@@ -105,6 +105,8 @@ class RealTimeStats:
         steps: Physics steps taken.
         sim_time: Simulated time in [s].
         wall_time: Wall time since the physics started in [s].
+        state_wall_time: Wall time since start when the latest state (the one at ``sim_time``) was
+            published in [s]; ``sim_time - state_wall_time`` is minus its lag, free of sampling jitter.
         lag: Current lag of the published state behind its wall-clock due time in [s].
         max_lag: Largest lag seen in [s].
         mean_lag: Mean lag over all steps in [s].
@@ -121,6 +123,7 @@ class RealTimeStats:
     steps: int
     sim_time: float
     wall_time: float
+    state_wall_time: float
     lag: float
     max_lag: float
     mean_lag: float
@@ -315,6 +318,7 @@ class TwinServer:
             steps=s.seq,
             sim_time=s.sim_time,
             wall_time=time.perf_counter() - self._t0,
+            state_wall_time=s.wall_time - self._t0,
             lag=lag["lag"],
             max_lag=lag["max"],
             mean_lag=lag["sum"] / n,
