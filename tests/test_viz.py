@@ -388,6 +388,7 @@ def test_view_reports_a_viewer_that_dies_at_once(run, capsys, monkeypatch):
     if Path("/tmp/.X11-unix/X4242").exists():
         pytest.skip("display :4242 exists here")
     monkeypatch.setenv("DISPLAY", ":4242")
+    monkeypatch.setattr("twin.viz.viewer.SETTLE_S", 30.0)  # a loaded machine may start it slowly
     code, data = _view(capsys, str(d))
     assert code == 1
     assert "exited at once" in data["error"]
@@ -411,12 +412,17 @@ def test_view_makes_a_missing_recording_and_rejects_non_runs(run, tmp_path, caps
     assert "not a run folder" in capsys.readouterr().err
 
 
-def _free_port() -> int:
+def _free_ports(n: int) -> list[int]:
     import socket
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    socks = [socket.socket() for _ in range(n)]
+    try:
+        for s in socks:  # all held open at once, so the ports differ
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
 
 
 def test_view_web_serves_on_loopback_until_ctrl_c(run):
@@ -424,7 +430,7 @@ def test_view_web_serves_on_loopback_until_ctrl_c(run):
     import urllib.request
 
     d, _, _ = run
-    port, grpc = _free_port(), _free_port()
+    port, grpc = _free_ports(2)
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env["PYTHONPATH"] = str(ROOT)
     cmd = [sys.executable, "-m", "twin.cli", "view", str(d), "--web", "--port", str(port)]

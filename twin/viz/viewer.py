@@ -17,6 +17,8 @@ from pathlib import Path
 from twin.errors import TwinError
 
 BIND = "127.0.0.1"
+SETTLE_S = 3.0
+"""How long [s] `open_viewer` watches a new viewer for dying at once (no X server, no GPU)."""
 
 
 class ViewerUnavailable(TwinError):
@@ -74,11 +76,11 @@ def _error_line(text: str) -> str:
     return (errors or lines or ["no output"])[-1][:300]
 
 
-def open_viewer(path: Path, *, settle: float = 3.0) -> ViewerLaunch:
+def open_viewer(path: Path, *, settle: float | None = None) -> ViewerLaunch:
     """Start the native viewer on ``path`` in the background.
 
-    Waits up to ``settle`` [s] to see whether it dies at once (e.g. no X server) and raises
-    ViewerUnavailable with the reason and the command to use elsewhere.
+    Waits up to ``settle`` [s] (default `SETTLE_S`) to see whether it dies at once (e.g. no X server)
+    and raises ViewerUnavailable with the reason and the command to use elsewhere.
     """
     path = Path(path)
     where = path.parent if path.name == "run.rrd" else path
@@ -93,7 +95,7 @@ def open_viewer(path: Path, *, settle: float = 3.0) -> ViewerLaunch:
         proc = subprocess.Popen(
             cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True
         )
-        deadline = time.monotonic() + settle
+        deadline = time.monotonic() + (SETTLE_S if settle is None else settle)
         while time.monotonic() < deadline:
             if proc.poll() is not None:
                 break
