@@ -70,25 +70,30 @@ def test_odometry_is_exact_with_the_true_radius():
     assert err / res.distance < 0.01
 
 
-def test_twist_ground_truth_and_gyro(twin):
+def test_twist_ground_truth_and_imu(twin):
+    cmd = [0.2, -0.1, 0.4]
     twin.reset((1.0, 2.0, 0.7))
     for _ in range(200):
-        twin.step_twist([0.2, -0.1, 0.4])
-    np.testing.assert_allclose(twin.twist(), [0.2, -0.1, 0.4], atol=0.01)
+        twin.step_twist(cmd)
     s = twin.sensors()
-    assert s.gyro[2] == pytest.approx(0.4, abs=0.01)
     np.testing.assert_allclose(s.wheel_speeds, twin.wheel_speeds())
-    np.testing.assert_allclose(s.wheel_speeds, kinematics.twist_to_wheel_speeds([0.2, -0.1, 0.4]), atol=0.1)
-    # the accelerometer feels every roller hand-over; its mean over 0.5 s is gravity plus the centripetal
-    # acceleration v·ω towards the turn centre
-    acc = []
-    for _ in range(50):
-        twin.step_twist([0.2, -0.1, 0.4])
-        acc.append(twin.sensors().accelerometer)
-    acc = np.mean(acc, axis=0)
+    np.testing.assert_allclose(s.wheel_speeds, kinematics.twist_to_wheel_speeds(cmd), atol=0.2)
+    # every roller hand-over shakes the robot (the turn rate ripples by a few %), so compare means over 2 s
+    twists, gyro, acc = [], [], []
+    for _ in range(200):
+        twin.step_twist(cmd)
+        r = twin.sensors()
+        twists.append(twin.twist())
+        gyro.append(r.gyro)
+        acc.append(r.accelerometer)
+    twists, gyro, acc = (np.mean(a, axis=0) for a in (twists, gyro, acc))
+    np.testing.assert_allclose(twists, cmd, atol=0.005)
+    assert gyro[2] == pytest.approx(twists[2], abs=1e-3)
+    assert np.all(np.abs(gyro[:2]) < 1e-3)
+    # the accelerometer: gravity plus the centripetal acceleration v·ω towards the turn centre
     assert acc[2] == pytest.approx(9.81, abs=0.05)
-    v = np.array([0.2, -0.1])
-    np.testing.assert_allclose(acc[:2], 0.4 * np.array([-v[1], v[0]]), atol=0.02)
+    v = np.array(cmd[:2])
+    np.testing.assert_allclose(acc[:2], cmd[2] * np.array([-v[1], v[0]]), atol=0.02)
 
 
 def test_distance_sensor_sees_a_box_at_its_distance():

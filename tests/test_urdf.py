@@ -52,7 +52,8 @@ def test_forward_kinematics_match_mujoco(model, urdf):
         data.qpos[model.joint(name).qposadr[0]] = q
     mujoco.mj_kinematics(model, data)
     urdf.update_cfg(cfg)
-    for body in ("wheel1", "wheel2", "wheel3", "wheel1_roller_a3", "wheel2_roller_b5", "wheel3_roller_a0"):
+    rollers = [model.body(i).name for i in range(model.nbody) if "_roller_" in model.body(i).name]
+    for body in ("wheel1", "wheel2", "wheel3", *rollers[::7]):
         np.testing.assert_allclose(
             urdf.get_transform(body, "base"), _pose_in_base(model, data, body), atol=1e-6
         )
@@ -62,4 +63,5 @@ def test_cli_writes_the_file(tmp_path, capsys):
     out = tmp_path / "r.urdf"
     assert main(["export-urdf", "--out", str(out), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["links"] == 52 and out.stat().st_size > 10_000
+    assert data["links"] == 1 + 3 + 3 * P.roller_rows * P.rollers_per_row
+    assert out.stat().st_size > 10_000

@@ -59,13 +59,13 @@ class RobotParams:
     motor_response_time: float = 0.05
     motor_armature: float = 0.003
     mass: float = 20.0
-    base_mass: float = 18.32
-    base_inertia: tuple[float, float, float] = (0.335, 0.335, 0.470)
+    base_mass: float = 18.08
+    base_inertia: tuple[float, float, float] = (0.330, 0.330, 0.464)
     base_com_height: float = 0.10
     wheel_hub_mass: float = 0.40
     roller_mass: float = 0.01
     roller_rows: int = 2
-    rollers_per_row: int = 8
+    rollers_per_row: int = 12
     roller_radius: float = 0.0125
     body_radius: float = 0.2265
     body_height: float = 0.28

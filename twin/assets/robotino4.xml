@@ -12,13 +12,15 @@
               paper's J (Eq. 6). Local x is up, local y is the wheel's driving direction.
 
   Omni wheel (outer radius R = 0.0625 m)
-    2 staggered rows x 8 passive rollers = 16 rollers per wheel, rows 22.5 deg apart and 24 mm apart along
-    the axle. The real wheel has about 24 rollers in 3 rows; two rows of 8 keep the envelope round to
-    0.24 mm while costing a third fewer bodies. Each roller is a hinge about its own axis (the tangent of the
-    wheel circle) carrying a capsule of radius 12.5 mm centred at R_c = 50 mm. The capsule's half-length
-    h = R_c tan(pi/32) = 4.925 mm puts its lowest point back at R exactly where contact hands over to the next
-    roller (every 11.25 deg), so the support height stays within [R, R + 0.24 mm] as the wheel turns: the
+    2 staggered rows x 12 passive rollers = 24 rollers per wheel (the real wheel's count), rows 15 deg apart
+    and 24 mm apart along the axle. Each roller is a hinge about its own axis (the tangent of the wheel
+    circle) carrying a capsule of radius 12.5 mm centred at R_c = 50 mm. The capsule's half-length
+    h = R_c tan(pi/48) = 3.277 mm puts its lowest point back at R exactly where contact hands over to the
+    next roller (every 7.5 deg), so the support height stays within [R, R + 0.11 mm] as the wheel turns: the
     envelope is round and the robot does not bob or drift (sphere rollers drift; see reference §5).
+    Contact alternates between the rows, i.e. between L - 12 mm and L + 12 mm from the robot centre, which
+    makes the turn rate ripple; 12 rollers per row halve that ripple (and the heading error of a tracking
+    run) against 8 per row, for about 5 % more time per step.
 
   Contacts: every robot geom has contype 1 / conaffinity 0, the floor and obstacles 1 / 1, so robot
   geoms touch the world but never each other. Roller-floor contacts use solref 0.0125 s (set on the rollers
@@ -44,7 +46,7 @@
       <default class="collision">
         <geom group="3" density="0"/>
         <default class="roller">
-          <geom type="capsule" size="0.0125 0.004925" zaxis="0 1 0" mass="0.01" condim="3" friction="0.9 0.005 0.0001" solref="0.0125 1"
+          <geom type="capsule" size="0.0125 0.003277" zaxis="0 1 0" mass="0.01" condim="3" friction="0.9 0.005 0.0001" solref="0.0125 1"
                 rgba="0.15 0.15 0.15 1" group="1"/>
         </default>
       </default>
@@ -76,7 +78,7 @@
   <worldbody>
     <body name="base" pos="0 0 0.0625" childclass="robotino4">
       <freejoint name="root"/>
-      <inertial pos="0 0 0.0375" mass="18.32" diaginertia="0.335 0.335 0.470"/>
+      <inertial pos="0 0 0.0375" mass="18.08" diaginertia="0.330 0.330 0.464"/>
       <!-- chassis 0.03 m .. 0.28 m above the floor; bumper strip 0.03 .. 0.07 m, 3.5 mm proud of it -->
       <geom name="chassis" class="collision" type="cylinder" size="0.2265 0.105" pos="0 0 0.1125"/>
       <geom name="bumper" class="collision" type="cylinder" size="0.230 0.02" pos="0 0 -0.0125"/>
@@ -102,14 +104,14 @@
         <joint name="wheel1" class="wheel_joint"/>
         <inertial pos="0 0 0" mass="0.4" diaginertia="0.0005 0.0005 0.0008"/>
         <geom class="visual" type="cylinder" size="0.045 0.028" material="hub"/>
-        <replicate count="8" euler="0 0 45">
+        <replicate count="12" euler="0 0 30">
           <body name="wheel1_roller_a" pos="0.05 0 0.012">
             <joint name="wheel1_roll_a" class="roller_joint"/>
             <geom class="roller"/>
           </body>
         </replicate>
-        <frame euler="0 0 22.5">
-          <replicate count="8" euler="0 0 45">
+        <frame euler="0 0 15">
+          <replicate count="12" euler="0 0 30">
             <body name="wheel1_roller_b" pos="0.05 0 -0.012">
               <joint name="wheel1_roll_b" class="roller_joint"/>
               <geom class="roller"/>
@@ -122,14 +124,14 @@
         <joint name="wheel2" class="wheel_joint"/>
         <inertial pos="0 0 0" mass="0.4" diaginertia="0.0005 0.0005 0.0008"/>
         <geom class="visual" type="cylinder" size="0.045 0.028" material="hub"/>
-        <replicate count="8" euler="0 0 45">
+        <replicate count="12" euler="0 0 30">
           <body name="wheel2_roller_a" pos="0.05 0 0.012">
             <joint name="wheel2_roll_a" class="roller_joint"/>
             <geom class="roller"/>
           </body>
         </replicate>
-        <frame euler="0 0 22.5">
-          <replicate count="8" euler="0 0 45">
+        <frame euler="0 0 15">
+          <replicate count="12" euler="0 0 30">
             <body name="wheel2_roller_b" pos="0.05 0 -0.012">
               <joint name="wheel2_roll_b" class="roller_joint"/>
               <geom class="roller"/>
@@ -142,14 +144,14 @@
         <joint name="wheel3" class="wheel_joint"/>
         <inertial pos="0 0 0" mass="0.4" diaginertia="0.0005 0.0005 0.0008"/>
         <geom class="visual" type="cylinder" size="0.045 0.028" material="hub"/>
-        <replicate count="8" euler="0 0 45">
+        <replicate count="12" euler="0 0 30">
           <body name="wheel3_roller_a" pos="0.05 0 0.012">
             <joint name="wheel3_roll_a" class="roller_joint"/>
             <geom class="roller"/>
           </body>
         </replicate>
-        <frame euler="0 0 22.5">
-          <replicate count="8" euler="0 0 45">
+        <frame euler="0 0 15">
+          <replicate count="12" euler="0 0 30">
             <body name="wheel3_roller_b" pos="0.05 0 -0.012">
               <joint name="wheel3_roll_b" class="roller_joint"/>
               <geom class="roller"/>
