@@ -79,3 +79,22 @@ def test_scale_to_limit_keeps_direction():
     np.testing.assert_allclose(scaled / s, w)
     same, s1 = k.scale_to_limit(w / 4, 10.0)
     assert s1 == 1.0 and np.array_equal(same, w / 4)
+
+
+def test_integrate_arc_is_exact_for_a_constant_twist():
+    # one arc over 2 s equals 1000 small arcs, and equals the closed form of a circle
+    twist = np.array([0.3, 0.1, 0.7])
+    one = np.array([1.0, 2.0, 0.5])
+    k.integrate_arc(one, twist * 2.0)
+    many = np.array([1.0, 2.0, 0.5])
+    for _ in range(1000):
+        k.integrate_arc(many, twist * 0.002)
+    np.testing.assert_allclose(one, many, atol=1e-12)
+    # a full turn brings the robot back where it started
+    pose = np.zeros(3)
+    k.integrate_arc(pose, np.array([0.4, -0.2, 2 * math.pi]))
+    np.testing.assert_allclose(pose, [0.0, 0.0, 2 * math.pi], atol=1e-12)
+    # no turn: a straight step in the heading's frame
+    pose = np.array([0.0, 0.0, math.pi / 2])
+    k.integrate_arc(pose, np.array([1.0, 0.0, 0.0]))
+    np.testing.assert_allclose(pose, [0.0, 1.0, math.pi / 2], atol=1e-12)

@@ -14,9 +14,8 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from twin.errors import TwinError
+from twin.serialize import jsonable
 
 COMMANDS = (
     "twin.commands.drive",
@@ -39,37 +38,12 @@ class Summary:
     exit_code: int = 0
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
-
-
-def _available_commands() -> list[Any]:
-    mods = []
-    for name in COMMANDS:
-        try:
-            mods.append(importlib.import_module(name))
-        except ModuleNotFoundError as e:
-            if e.name != name:  # a real import error inside an existing command module
-                raise
-    return mods
-
-
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Any]]:
     """The argument parser and the command modules by name."""
     parser = argparse.ArgumentParser(prog="twin", description="Robotino 4 digital twin")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules = {}
-    for mod in _available_commands():
+    for mod in (importlib.import_module(name) for name in COMMANDS):
         p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
         mod.add_arguments(p)
         p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
@@ -96,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"twin {args.command}: interrupted", file=sys.stderr)
         return 130
     if args.json:
-        print(json.dumps(_jsonable(summary.data)))
+        print(json.dumps(jsonable(summary.data)))
     else:
         print(summary.text)
     return summary.exit_code

@@ -112,6 +112,20 @@ def scale_to_limit(wheel_speeds: np.ndarray, limit: float) -> tuple[np.ndarray, 
     return w * scale, scale
 
 
+def integrate_arc(pose: np.ndarray, displacement: np.ndarray) -> None:
+    """Advance a world ``pose`` (x, y [m], θ [rad]) in place by a local displacement (dx, dy [m], dθ [rad])
+    made at a constant twist: the exact arc, not a straight step (odometry from encoder increments)."""
+    dx, dy, dth = displacement
+    if abs(dth) > 1e-9:
+        s, c = math.sin(dth), math.cos(dth)
+        lx = (dx * s - dy * (1.0 - c)) / dth
+        ly = (dx * (1.0 - c) + dy * s) / dth
+    else:
+        lx, ly = dx, dy
+    ct, st = math.cos(pose[2]), math.sin(pose[2])
+    pose += (ct * lx - st * ly, st * lx + ct * ly, dth)
+
+
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     """Wrap an angle [rad] to (-π, π]."""
     return np.arctan2(np.sin(angle), np.cos(angle))

@@ -43,6 +43,7 @@ from twin.plants import TwinRobot, make_robot
 from twin.progress import progress
 from twin.robot import Robot
 from twin.runlog import RunLog, RunWriter
+from twin.serialize import jsonable
 
 PAPER_MSE = {"x": 6.1161e-5, "y": 5.5428e-5, "theta": 1.1667e-6}
 """The paper's Table 2: MSE of x [m²], y [m²], θ [rad²]."""
@@ -276,7 +277,7 @@ def run_closed_loop(
         summary["interrupted"] = interrupted
         summary["stopped"] = stopped
         if run_dir is not None:
-            (run_dir / SUMMARY_FILE).write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+            (run_dir / SUMMARY_FILE).write_text(json.dumps(jsonable(summary), indent=2) + "\n")
     return RunResult(config=cfg, log=log, summary=summary, run_dir=run_dir, stopped=stopped)
 
 
@@ -419,20 +420,6 @@ def constraint_report(cfg: RunConfig, u: np.ndarray, log: RunLog) -> dict[str, A
         rep["position_max"] = xy.max(axis=0).tolist()
         rep["position_violation"] = float(max(0.0, np.max(lo - xy), np.max(xy - hi)))
     return rep
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, np.generic):
-        return _jsonable(v.item())
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 __all__ = ["COLUMNS", "PAPER_MSE", "STATUS_CODES", "RunResult", "TwinRobot", "mse_at", "run_closed_loop"]

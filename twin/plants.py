@@ -49,19 +49,6 @@ class WheelPlant(Protocol):
     def warnings(self) -> dict[str, int]: ...
 
 
-def _arc(pose: np.ndarray, d: np.ndarray) -> None:
-    """Advance ``pose`` in place by a local displacement ``d`` (dx, dy [m], dθ [rad]) along an arc."""
-    dx, dy, dth = d
-    if abs(dth) > 1e-9:
-        s, c = math.sin(dth), math.cos(dth)
-        lx = (dx * s - dy * (1.0 - c)) / dth
-        ly = (dx * (1.0 - c) + dy * s) / dth
-    else:
-        lx, ly = dx, dy
-    ct, st = math.cos(pose[2]), math.sin(pose[2])
-    pose += (ct * lx - st * ly, st * lx + ct * ly, dth)
-
-
 class KinematicPlant:
     """The paper's plant: kinematics + identified first-order motors, no physics.
 
@@ -127,8 +114,8 @@ class KinematicPlant:
             dphi = target * self.timestep + (self._w - target) * self._b
             self._w = target + (self._w - target) * self._a
             self._angles += dphi
-            _arc(self._pose, self._j_inv @ (dphi * r_true))
-            _arc(self._odom, self._j_inv @ (dphi * r_odo))
+            kinematics.integrate_arc(self._pose, self._j_inv @ (dphi * r_true))
+            kinematics.integrate_arc(self._odom, self._j_inv @ (dphi * r_odo))
         self._distance += math.hypot(self._pose[0] - x0, self._pose[1] - y0)
         self._steps += 1
         self._t = self._steps * self.control_period
@@ -227,10 +214,8 @@ class TwinRobot:
         """Local twist set point [m/s, m/s, rad/s], held until the next command."""
         tw = finite_vector("twist", twist, 3)
         w = kinematics.twist_to_wheel_speeds(tw, self.params)
-        peak = float(np.max(np.abs(w)))
-        lim = self.plant.wheel_speed_limit
-        if peak > lim:
-            w *= lim / peak
+        w, scale = kinematics.scale_to_limit(w, self.plant.wheel_speed_limit)
+        if scale < 1.0:
             self.limited_commands += 1
         self._twist = tw
         self._w_ref = w

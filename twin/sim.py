@@ -158,20 +158,9 @@ class _Odometry:
         self.last_angles = np.array(angles, dtype=float)
 
     def update(self, angles: np.ndarray, dt: float) -> None:
-        # Exact integration of a twist held constant over the interval (the robot's encoders only
-        # tell how far each wheel turned, not how the turn was spread over the interval).
         d = self.j_inv @ ((angles - self.last_angles) * self.radius)
         self.last_angles = angles.copy()
-        dx, dy, dth = d
-        if abs(dth) > 1e-9:
-            s, c = math.sin(dth), math.cos(dth)
-            lx = (dx * s - dy * (1.0 - c)) / dth
-            ly = (dx * (1.0 - c) + dy * s) / dth
-        else:
-            lx, ly = dx, dy
-        th = self.pose[2]
-        ct, st = math.cos(th), math.sin(th)
-        self.pose += (ct * lx - st * ly, st * lx + ct * ly, dth)
+        kinematics.integrate_arc(self.pose, d)
         self.twist = d / dt
 
 

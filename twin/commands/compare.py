@@ -13,10 +13,10 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import Any
 
 from twin.cli import Summary
 from twin.hardware.compare import SIGNALS, compare_logs, load_pair, write_figures
+from twin.serialize import jsonable
 
 NAME = "compare"
 HELP = "twin-vs-real metrics (RMSE, max deviation, final error, drift per metre, time lag) with figures"
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> Summary:
     comp = dataclasses.replace(comp, figures=figures)
     data = comp.as_dict()
     out.mkdir(parents=True, exist_ok=True)
-    (out / REPORT).write_text(json.dumps(_no_nan(data), indent=2) + "\n")
+    (out / REPORT).write_text(json.dumps(jsonable(data), indent=2) + "\n")
     data["report"] = str(out / REPORT)
     na, nb = names
     r, m, f = comp.rmse, comp.max_deviation, comp.final_error
@@ -68,14 +68,3 @@ def run(args: argparse.Namespace) -> Summary:
         f"  report      {out / REPORT}" + (f"; figures {', '.join(figures.values())}" if figures else ""),
     ]
     return Summary("\n".join(lines), data)
-
-
-def _no_nan(v: Any) -> Any:
-    """JSON has no NaN: undefined metrics (e.g. drift when nothing moved) become null."""
-    if isinstance(v, dict):
-        return {k: _no_nan(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_no_nan(x) for x in v]
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v

@@ -49,6 +49,7 @@ from twin.hardware.protocol import ProtocolError
 from twin.loop import run_closed_loop
 from twin.plants import TwinRobot
 from twin.runlog import RunLog, RunWriter
+from twin.serialize import jsonable
 from twin.sim import Pose2D, Twin
 
 TWIN_PERIOD = 0.01
@@ -441,7 +442,7 @@ def run_mirror(
         loop_summary=loop_summary,
         recording=recording,
     )
-    (run_dir / "mirror.json").write_text(json.dumps(_jsonable(mirror_report(result, url)), indent=2) + "\n")
+    (run_dir / "mirror.json").write_text(json.dumps(jsonable(mirror_report(result, url)), indent=2) + "\n")
     return result
 
 
@@ -472,17 +473,3 @@ def mirror_report(result: MirrorResult, url: str) -> dict[str, Any]:
             "twin": "the in-process twin every 10 ms under the same commands",
         },
     }
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, np.generic):
-        return _jsonable(v.item())
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
