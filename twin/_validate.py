@@ -81,9 +81,8 @@ def choice(name: str, value: Any, choices: Iterable[str]) -> str:
 
 def multiple_of(name: str, value: float, base: float, base_name: str) -> int:
     """The integer ``n`` with ``value = n · base`` (to 1e-9 relative), or ConfigError."""
+    value = finite_float(name, value)
     n = round(value / base)
     if n < 1 or abs(n * base - value) > 1e-9 * max(value, base):
-        raise ConfigError(
-            f"{name} = {value} s must be an integer multiple (>= 1) of {base_name} = {base} s"
-        )
+        raise ConfigError(f"{name} = {value} s must be an integer multiple (>= 1) of {base_name} = {base} s")
     return int(n)

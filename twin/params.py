@@ -69,9 +69,7 @@ class RobotParams:
     roller_radius: float = 0.0125
     body_radius: float = 0.2265
     body_height: float = 0.28
-    distance_sensor_angles_deg: tuple[float, ...] = field(
-        default=tuple(40.0 * n for n in range(9))
-    )
+    distance_sensor_angles_deg: tuple[float, ...] = field(default=tuple(40.0 * n for n in range(9)))
     distance_sensor_range: tuple[float, float] = (0.04, 0.30)
     timestep: float = 0.002
 
