@@ -18,7 +18,7 @@ from typing import Any
 from twin import config as run_config
 from twin.cli import Summary
 from twin.errors import ConfigError
-from twin.estimation import DISTRIBUTIONS, SOURCES
+from twin.estimation import DISTRIBUTIONS, PAPER_ERROR_BOUND, SOURCES
 from twin.loop import PAPER_MSE, SUMMARY_FILE, RunResult, run_closed_loop
 from twin.plants import PLANTS
 from twin.runlog import RunLog
@@ -168,6 +168,12 @@ def run(args: argparse.Namespace) -> Summary:
         f"  estimate: {cfg.estimate} + injected error {noise}, seed {cfg.seed}",
         *_fmt_table(s),
     ]
+    if cfg.noise > 0 and s.get("mse") is not None:
+        var = (PAPER_ERROR_BOUND[0] * cfg.noise) ** 2 / (3.0 if cfg.noise_distribution == "uniform" else 1.0)
+        lines.append(
+            "  note: with R = 0 the MPC chases each step's injected error, so the truth inherits its "
+            f"variance (x, y: {var:.1e} m²); --noise 0 shows what the physics alone costs"
+        )
     if st:
         lines.append(
             f"  MPC solve time p50 {st['p50'] * 1e3:.3f} ms, p99 {st['p99'] * 1e3:.3f} ms; "
