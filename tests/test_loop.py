@@ -100,7 +100,7 @@ def test_twin_tracks_after_the_start(paper):
 
 
 def test_paper_scenario_meets_twice_table_2(paper):
-    # injected error off, MSE at the 91 MPC instants including x0, lemniscate centred on x0 (PAPER_LEMNISCATE)
+    # injected error off, MSE at the 91 MPC instants including x0, lemniscate centred on x0
     m = paper.summary["mse"]
     assert m["x"] <= THRESHOLD["x"] and m["y"] <= THRESHOLD["y"] and m["theta"] <= THRESHOLD["theta"]
 

@@ -300,7 +300,8 @@ def test_closed_loop_converges_to_a_fixed_target(name: str) -> None:
 
 
 def test_lpv_tracks_the_lemniscate() -> None:
-    run = closed_loop(LPVMPC(MPCConfig()), Lemniscate(), PAPER_X0, 90)
+    # centred 0.1 m ahead of x0 (as the reference notes have it), so the MPC has a gap to close
+    run = closed_loop(LPVMPC(MPCConfig()), Lemniscate(center=(2.5, 1.0)), PAPER_X0, 90)
     assert all(r.solved for r in run.results)
     mse = run.mse()
     # Kinematic plant, exact estimate: far below the paper's Table 2 (6e-5, 5.5e-5, 1.2e-6).

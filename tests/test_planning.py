@@ -101,7 +101,7 @@ def test_waypoint_heading_follows_segments_and_turns_through_corners() -> None:
 def test_lemniscate_defaults_match_the_paper_start() -> None:
     lem = Lemniscate()
     x0 = lem.initial_pose
-    np.testing.assert_allclose(x0[:2], [2.5, 1.0])
+    np.testing.assert_allclose(x0[:2], [2.4, 1.0])  # the paper's x0 is the curve's start
     assert math.tan(x0[2]) == pytest.approx(0.8, rel=1e-12)
     assert x0[2] == pytest.approx(0.6747, abs=1e-4)  # paper x0 = (2.4, 1, 0.6747)
     assert lem.duration == 45.0
@@ -109,7 +109,7 @@ def test_lemniscate_defaults_match_the_paper_start() -> None:
 
 def test_lemniscate_fits_the_box() -> None:
     p = Lemniscate().sample(np.linspace(0.0, 45.0, 100001))
-    assert p[:, 0].min() == pytest.approx(0.5, abs=1e-6) and p[:, 0].max() == pytest.approx(4.5, abs=1e-6)
+    assert p[:, 0].min() == pytest.approx(0.4, abs=1e-6) and p[:, 0].max() == pytest.approx(4.4, abs=1e-6)
     assert p[:, 1].min() == pytest.approx(0.2, abs=1e-6) and p[:, 1].max() == pytest.approx(1.8, abs=1e-6)
     # Inside the paper's position bounds 0 <= x <= 5, 0 <= y <= 2 with 0.19 m to spare.
     margin = 0.19

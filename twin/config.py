@@ -5,7 +5,7 @@ file holds the `RunConfig` fields as top-level keys (``trajectory_params`` as a 
 an error listing the valid ones. Every field is validated here, at the boundary, with a message naming it.
 
 Defaults (paper §3.2): LPV-MPC, Ts = 0.5 s, Hp = 5, Q = I, R = 0, |u| ≤ 0.5, |Δu| ≤ 0.25 per step,
-0 ≤ x ≤ 5 m, 0 ≤ y ≤ 2 m, x0 = (2.4 m, 1 m, 0.6747 rad), the lemniscate centred on x0 (`PAPER_LEMNISCATE`)
+0 ≤ x ≤ 5 m, 0 ≤ y ≤ 2 m, x0 = (2.4 m, 1 m, 0.6747 rad), the lemniscate (centred on x0, see `twin.planning`)
 for one period, PID at Ts / 10, on the physical twin, estimate = ground truth + the injected error
 (uniform in ±(0.05 m, 0.05 m, 2°)).
 """
@@ -32,13 +32,6 @@ from twin.plants import PLANTS
 
 PAPER_X0 = (2.4, 1.0, 0.6747)
 """The paper's initial state (x [m], y [m], θ [rad])."""
-PAPER_LEMNISCATE = {"center": [2.4, 1.0]}
-"""The paper's lemniscate as `twin run` reconstructs it: centred on x0, so that x0 *is* its initial pose
-(position, and heading atan(0.8) = 0.6747 rad, the tangent at the centre crossing). With the centre at
-2.5 m (``twin.planning``'s default), x0 would start 0.1 m off the path, and that first sample alone would
-give any controller an x MSE over the 91 MPC instants of 1.1e-4 m², twice Table 2; centred on x0, the
-paper's own plant (``plant = "kinematic"``) gives x 3.1e-5, y 1.9e-5, θ 2.0e-6 at the 45 s period, the
-order of Table 2 (6.1e-5, 5.5e-5, 1.2e-6)."""
 MAX_DURATION = 3600.0
 """Longest run accepted in [s] of simulated time."""
 MAX_PID_PER_MPC = 1000
@@ -53,7 +46,7 @@ class RunConfig:
         plant: ``twin`` (MuJoCo physics) or ``kinematic`` (the paper's kinematics + first-order motors).
         trajectory: Reference, one of `TRAJECTORIES`.
         trajectory_params: Keyword arguments for ``twin.planning.make_reference`` (for the lemniscate
-            on top of `PAPER_LEMNISCATE`; see `reference_params`).
+            see `twin.planning.references`).
         ts: MPC period Ts in [s].
         horizon: Prediction horizon Hp [steps].
         q: State weights diag(Q) on (x, y, θ).
@@ -187,10 +180,7 @@ class RunConfig:
         return dataclasses.replace(self, **changes)
 
     def reference_params(self) -> dict[str, Any]:
-        """Keyword arguments for ``make_reference``: the lemniscate is centred on the paper's x0 unless
-        ``trajectory_params`` sets its centre."""
-        if self.trajectory == "lemniscate":
-            return PAPER_LEMNISCATE | self.trajectory_params
+        """Keyword arguments for ``make_reference``."""
         return dict(self.trajectory_params)
 
     def to_dict(self) -> dict[str, Any]:

@@ -8,15 +8,18 @@ the path (``heading="path"``: the tangent direction of the velocity) or ``"const
 Defaults (units in [m], [s], [rad]):
 
 - :class:`Lemniscate` (the paper's reference, reconstructed: ``shared/reference/robotino4.md`` §3):
-  ``x = 2.5 + 2 sin(ωt)``, ``y = 1 + 0.8 sin(2ωt)``, ``ω = 2π / period``, ``period = 45 s``. At t = 0 it
-  crosses the centre with tangent slope 0.8 = tan(0.6747), the paper's x0 heading. With the heading along
+  ``x = 2.4 + 2 sin(ωt)``, ``y = 1 + 0.8 sin(2ωt)``, ``ω = 2π / period``, ``period = 45 s``. At t = 0 it
+  crosses its centre with tangent slope 0.8 = tan(0.6747): the centre is the paper's x0 = (2.4 m, 1 m,
+  0.6747 rad), so the robot starts on the curve at its initial pose (centred at 2.5 m, as the reference
+  notes suggest, x0 would start 0.1 m off the path, and that first sample alone would give any controller
+  an x MSE over the run's 91 MPC instants of 1.1e-4 m², twice Table 2). With the heading along
   the path the robot drives forward (vy = 0, vx = path speed, ω = turn rate of the tangent). Required at
   the default period: peak vx 2π/45 · √(2² + 1.6²) = 0.358 m/s at the centre crossings (limit 0.5), peak
   |ω| 0.376 rad/s at the bottom/top of the lobes, (x, y) ≈ (0.87, 0.24) and mirrored (limit 0.5; at the
   lobes' tips it is only 0.175), peak acceleration 0.068 m/s² (0.034 m/s per 0.5 s MPC step, limit 0.25).
   Feasibility needs period ≥ 33.8 s (turn rate; speed alone needs ≥ 32.2 s); 45 s leaves about 25 % of
   each limit for the MPC's corrections of the paper's injected estimation error (5 cm, 2°).
-  It spans x ∈ [0.5, 4.5], y ∈ [0.2, 1.8], inside the paper's 5 m × 2 m box.
+  It spans x ∈ [0.4, 4.4], y ∈ [0.2, 1.8], inside the paper's 5 m × 2 m box.
 - :class:`Circle`: centre (2.5, 1), radius 0.7, counter-clockwise, period 30 s (0.147 m/s, 0.209 rad/s).
 - :class:`Line`: from (1, 1) to (4, 1) at 0.2 m/s (15 s), then holds the end point.
 - :class:`Waypoints`: a rectangle tour (1, 0.5) → (4, 0.5) → (4, 1.5) → (1, 1.5) → (1, 0.5) at 0.2 m/s.
@@ -147,7 +150,7 @@ class Lemniscate(_Base):
 
     def __init__(
         self,
-        center: Sequence[float] = (2.5, 1.0),
+        center: Sequence[float] = (2.4, 1.0),
         amplitude: Sequence[float] = (2.0, 0.8),
         period: float = 45.0,
         phase: float = 0.0,
