@@ -135,9 +135,11 @@ def _fmt_table(s: dict[str, Any]) -> list[str]:
     lines = ["  MSE at the MPC instants   this run      paper (Table 2)   ratio     after the first 5 s"]
     for key, unit in (("x", "m²"), ("y", "m²"), ("theta", "rad²")):
         ratio = m[key] / PAPER_MSE[key]
+        after = a.get(key) if a else None
+        after_text = f"{after:.4e}" if after is not None and math.isfinite(after) else "(run < 5 s)"
         lines.append(
             f"    {key:<5} [{unit:<4}]            {m[key]:.4e}    {PAPER_MSE[key]:.4e}        {ratio:7.2f}   "
-            f"{a[key]:.4e}"
+            f"{after_text}"
         )
     return lines
 
