@@ -1,6 +1,7 @@
 """`twin drive` from the command line: summary, --json, errors without tracebacks, Ctrl-C keeps data."""
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -37,10 +38,12 @@ def test_too_fast_twist_is_scaled_not_twisted(capsys):
     data = json.loads(capsys.readouterr().out)
     assert data["limited"] is True
     assert max(abs(r) for r in data["motor_rpm"]) == pytest.approx(3000.0)
-    # the direction is kept: still 45°, heading unchanged
+    # the direction is kept to within a few degrees (clipping each wheel on its own instead turns the
+    # robot by about 70° in 10 s): the wheel at 3000 rpm has no torque in reserve for its load, so it runs
+    # a little slow, and it saturates longest while the robot accelerates
     p = data["final_pose"]
-    assert p["y"] / p["x"] == pytest.approx(1.0, abs=0.05)
-    assert abs(p["theta"]) < 0.02
+    assert math.degrees(math.atan2(p["y"], p["x"])) == pytest.approx(45.0, abs=3.0)
+    assert abs(math.degrees(p["theta"])) < 2.0
 
 
 @pytest.mark.parametrize(

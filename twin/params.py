@@ -54,7 +54,7 @@ class RobotParams:
     odometry_wheel_radius: float = 0.060
     gear_ratio: float = 32.0
     motor_speed_limit_rpm: float = 3000.0
-    motor_torque_limit: float = 0.2
+    motor_torque_limit: float = 0.13
     motor_kv: float = 0.01
     motor_response_time: float = 0.05
     motor_armature: float = 0.003

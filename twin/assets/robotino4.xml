@@ -29,7 +29,7 @@
 
   Motors: velocity servos at the motor shaft (gear 32 : 1) behind a first-order set-point filter that stands
   for the motor's embedded speed controller. ctrl is the motor speed set point in rad/s, limited to
-  3000 rpm = 314.159 rad/s; forcerange is the motor torque limit (0.2 N m, 6.4 N m at the wheel).
+  3000 rpm = 314.159 rad/s; forcerange is the motor torque limit (0.13 N m, 4.2 N m at the wheel).
   Elliptic friction cones: pyramidal cones make friction direction-dependent, which showed up as drift.
 -->
 <mujoco model="robotino4">
@@ -59,11 +59,13 @@
       <!-- motor + its embedded speed controller: the set point passes a first-order lag (the identified
            response of paper §3.1.2, tau = 0.05 s) into a stiff velocity servo at the motor shaft,
            torque = kv (set point - gear * wheel speed), kv = 0.01 N m s/rad (10 N m s/rad at the wheel),
-           limited to +-0.2 N m (6.4 N m at the wheel). A stiffer servo rings against the contact
+           limited to +-0.13 N m (4.2 N m, 67 N at the rim: about what the floor can take under one wheel,
+           so a step command saturates the motors rather than spinning the wheels; with 0.2 N m the
+           start-up slip made the heading after a step start scatter by up to 1.4 deg). A stiffer servo rings against the contact
            compliance; a softer one leaves a load-dependent speed error that turns the robot. -->
       <default class="motor">
         <general gear="32" dyntype="filterexact" dynprm="0.05" gainprm="0.01" biastype="affine" biasprm="0 0 -0.01"
-                 ctrlrange="-314.159265 314.159265" forcerange="-0.2 0.2"/>
+                 ctrlrange="-314.159265 314.159265" forcerange="-0.13 0.13"/>
       </default>
     </default>
   </default>
