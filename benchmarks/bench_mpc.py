@@ -1,9 +1,11 @@
 """MPC solve time on a realistic closed loop: the lemniscate on the kinematic plant.
 
 LPV-MPC (and the nominal MPC beside it) at Hp = 5, 10, 20 with the paper's Ts = 0.5 s, plus the fast
-configuration Ts = 0.05 s, Hp = 20. Every controller is warm-started (OSQP set up once, then updated).
-All loops advance round-robin, one MPC step each in turn, so a load spike on this shared machine hits
-every configuration alike. The first (cold) solve of each loop is left out of the percentiles.
+configuration Ts = 0.05 s, Hp = 20, and the robust MPC (the LPV-MPC with position bounds tightened by the
+paper's 5 cm / 2° error bound, `twin.control.robust`) at Hp = 5 and 20. Every controller is warm-started
+(OSQP set up once, then updated). All loops advance round-robin, one MPC step each in turn, so a load spike
+on this shared machine hits every configuration alike. The first (cold) solve of each loop is left out of
+the percentiles.
 
 Figures per configuration: wall time of ``solve()`` (building the vectors, OSQP update incl. the LPV's
 refactorisation, solve, fallback logic) p50 / p99 / max, OSQP's own update + solve time p50 / p99, the
@@ -134,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
             loops.append(Loop(f"{ctl} Ts=0.5 Hp={hp}", ctl, 0.5, hp, args.noise))
     loops.append(Loop("lpv Ts=0.05 Hp=20", "lpv", 0.05, 20, args.noise))
     loops.append(Loop("nominal Ts=0.05 Hp=20", "nominal", 0.05, 20, args.noise))
+    for hp in (5, 20):
+        loops.append(Loop(f"robust Ts=0.5 Hp={hp}", "robust", 0.5, hp, args.noise))
     t0 = time.perf_counter()
     for _ in range(args.solves + 1):
         for loop in loops:
@@ -185,6 +189,12 @@ def main(argv: list[str] | None = None) -> int:
         a, b = results[f"lpv Ts=0.5 Hp={hp}"], results[f"nominal Ts=0.5 Hp={hp}"]
         print(
             f"LPV / nominal at Hp = {hp:2d}: p50 ×{a['wall_p50_us'] / b['wall_p50_us']:.2f}, "
+            f"p99 ×{a['wall_p99_us'] / b['wall_p99_us']:.2f}"
+        )
+    for hp in (5, 20):
+        a, b = results[f"robust Ts=0.5 Hp={hp}"], results[f"lpv Ts=0.5 Hp={hp}"]
+        print(
+            f"robust / LPV at Hp = {hp:2d}: p50 ×{a['wall_p50_us'] / b['wall_p50_us']:.2f}, "
             f"p99 ×{a['wall_p99_us'] / b['wall_p99_us']:.2f}"
         )
     cpu20 = results["lpv Ts=0.5 Hp=20"]["cpu_p99_us"]

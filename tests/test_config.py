@@ -72,7 +72,7 @@ def test_toml_syntax_error_and_missing_file(tmp_path):
         ({"du_max": (0.25, math.nan, 0.25)}, r"^du_max\[1\] must be finite"),
         ({"u_max": (0.5, 0.5)}, r"^u_max must be a list of 3 numbers"),
         ({"x_min": (0.0, 3.0)}, r"^x_min\[1\] must be < x_max\[1\]"),
-        ({"controller": "pid"}, r"^controller must be one of lpv, nominal; got 'pid'"),
+        ({"controller": "pid"}, r"^controller must be one of lpv, nominal, robust; got 'pid'"),
         ({"plant": "gazebo"}, r"^plant must be one of twin, kinematic"),
         ({"trajectory": "spiral"}, r"^trajectory must be one of lemniscate, circle, line, waypoints"),
         ({"estimate": "gps"}, r"^estimate must be one of truth, odometry"),

@@ -254,10 +254,10 @@ def test_setup_once_then_updates(monkeypatch: pytest.MonkeyPatch) -> None:
 
     monkeypatch.setattr(osqp.OSQP, "setup", counting_setup)
     mpcs = {name: make_mpc(name, MPCConfig()) for name in CONTROLLERS}
-    assert calls["setup"] == 2
+    assert calls["setup"] == len(CONTROLLERS)
     for mpc in mpcs.values():
         closed_loop(mpc, Lemniscate(), PAPER_X0, 10)
-    assert calls["setup"] == 2  # ten steps each, no new setup
+    assert calls["setup"] == len(CONTROLLERS)  # ten steps each, no new setup
 
 
 def test_direct_and_public_osqp_paths_agree() -> None:
@@ -293,7 +293,7 @@ def test_closed_loop_converges_to_a_fixed_target(name: str) -> None:
     final = run.truth[-1]
     np.testing.assert_allclose(final[:2], target[:2], atol=2e-3)
     np.testing.assert_allclose(run.u[-1], 0.0, atol=2e-3)
-    if name == "lpv":
+    if name != "nominal":  # the LPV-MPC and the robust MPC built on it track θ
         assert final[2] == pytest.approx(target[2], abs=2e-3)
     else:
         assert final[2] == pytest.approx(-0.5, abs=1e-12)  # the nominal MPC never turns

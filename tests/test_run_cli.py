@@ -77,7 +77,7 @@ def test_cli_overrides_toml(tmp_path, capsys):
             "ts = 0.52 s must be an integer multiple (>= 1) of pid_period",
         ),
         (["--ts", "nan"], "ts must be finite, got nan"),
-        (["--controller", "pid"], "controller must be one of lpv, nominal; got 'pid'"),
+        (["--controller", "pid"], "controller must be one of lpv, nominal, robust; got 'pid'"),
         (["--noise", "loud"], "--noise must be 'paper', 'off' or a scale >= 0, got 'loud'"),
         (["--x0", "1", "inf", "0"], "x0[1] must be finite"),
         (["--period", "-4"], "period"),

@@ -26,7 +26,7 @@ from twin._validate import choice, finite_float, non_negative, positive, positiv
 from twin.control.mpc import CONTROLLERS
 from twin.control.pid import PIDGains, check_rates
 from twin.errors import ConfigError
-from twin.estimation import DISTRIBUTIONS, SOURCES
+from twin.estimation import DISTRIBUTIONS, PAPER_ERROR_BOUND, SOURCES
 from twin.planning import REFERENCES as TRAJECTORIES
 from twin.plants import PLANTS
 
@@ -42,7 +42,8 @@ class RunConfig:
     """Everything that decides a closed-loop run's result (output options live in the CLI).
 
     Attributes:
-        controller: MPC variant, ``lpv`` (B(θ) scheduled along the prediction) or ``nominal`` (θ frozen).
+        controller: MPC variant, ``lpv`` (B(θ) scheduled along the prediction), ``nominal`` (θ frozen) or
+            ``robust`` (the LPV-MPC with position bounds tightened by the injected error's bound).
         plant: ``twin`` (MuJoCo physics) or ``kinematic`` (the paper's kinematics + first-order motors).
         trajectory: Reference, one of `TRAJECTORIES`.
         trajectory_params: Keyword arguments for ``twin.planning.make_reference`` (for the lemniscate
@@ -64,6 +65,8 @@ class RunConfig:
         noise_distribution: ``uniform`` (in ±bound) or ``gaussian`` (σ = bound).
         pid_period: Wheel PID period in [s]; None = Ts / 10.
         pid_kp, pid_ki: PID gains (see `twin.control.pid.PIDGains`), ki in [1/s].
+        w_bound: Robust MPC only: model-error bound per MPC step on (x, y, θ) [m, m, rad] (see
+            `twin.control.robust`); its estimation-error bound is the injected error's, ``noise`` × paper.
     """
 
     controller: str = "lpv"
@@ -90,6 +93,7 @@ class RunConfig:
     pid_period: float | None = None
     pid_kp: float = PIDGains.kp
     pid_ki: float = PIDGains.ki
+    w_bound: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -140,6 +144,7 @@ class RunConfig:
             set_(self, "pid_period", positive("pid_period", self.pid_period))
         set_(self, "pid_kp", non_negative("pid_kp", self.pid_kp))
         set_(self, "pid_ki", non_negative("pid_ki", self.pid_ki))
+        set_(self, "w_bound", _vector("w_bound", self.w_bound, 3, lo=0.0))
         try:
             n_pid, _ = check_rates(self.ts, self.resolved_pid_period)
         except ConfigError as e:
@@ -172,6 +177,10 @@ class RunConfig:
             "x_min": self.x_min,
             "x_max": self.x_max,
             "fallback_steps": self.fallback_steps,
+            # the robust MPC's estimation-error bound: the injected error's (its bound for "uniform",
+            # σ for "gaussian"); other controllers ignore it
+            "e0_bound": tuple(b * self.noise for b in PAPER_ERROR_BOUND),
+            "w_bound": self.w_bound,
         }
 
     def replace(self, **changes: Any) -> RunConfig:

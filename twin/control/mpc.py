@@ -1,4 +1,5 @@
-"""Model-based predictive control on OSQP (paper §2.3.1, Eqs. 11-12): the nominal MPC and the LPV-MPC.
+"""Model-based predictive control on OSQP (paper §2.3.1, Eqs. 11-12): the nominal MPC and the LPV-MPC
+(the robust MPC of §4 builds on the LPV-MPC in :mod:`twin.control.robust`).
 
 Both solve, every MPC step k, the QP of :mod:`twin.control.qp`::
 
@@ -50,8 +51,9 @@ import osqp
 from twin._validate import choice, finite_float, finite_vector, non_negative, positive, positive_int
 from twin.control.qp import NU, NX, QPStructure, rollout, unwrap_reference
 from twin.errors import ConfigError
+from twin.estimation import PAPER_ERROR_BOUND
 
-CONTROLLERS = ("lpv", "nominal")
+CONTROLLERS = ("lpv", "nominal", "robust")
 LPV_SCHEDULES = ("midpoint", "start")
 
 _OSQP_NO_TIME_LIMIT = 1e10  # OSQP 1.x's own default, i.e. no limit
@@ -89,6 +91,10 @@ class MPCConfig:
             (entries 1 and Ts, bounds of order 1) and, measured on the lemniscate loop, scaling made
             every warm-started LPV step slower (benchmarks/bench_mpc.py).
         polishing: Let OSQP polish solutions (slower, more accurate).
+        w_bound: Robust MPC only: bound of the model error w per MPC step on (x, y, θ) in [m, m, rad],
+            each >= 0 (the zonotope 0 ⊕ diag(w_bound) z, z ∈ [-1, 1]³; see :mod:`twin.control.robust`).
+        e0_bound: Robust MPC only: bound of the estimation error on (x, y, θ) in [m, m, rad], each >= 0;
+            default the paper's injected error (0.05 m, 0.05 m, 2°).
     """
 
     ts: float = 0.5
@@ -111,6 +117,8 @@ class MPCConfig:
     check_termination: int = 10
     scaling: int = 0
     polishing: bool = False
+    w_bound: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    e0_bound: tuple[float, float, float] = PAPER_ERROR_BOUND
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -124,7 +132,7 @@ class MPCConfig:
 
         put("ts", positive("MPCConfig.ts [s]", self.ts))
         put("horizon", positive_int("MPCConfig.horizon", self.horizon))
-        for name in ("q", "r"):
+        for name in ("q", "r", "w_bound", "e0_bound"):
             values = vec(name, 3)
             for i, v in enumerate(values):
                 non_negative(f"MPCConfig.{name}[{i}]", v)
@@ -298,7 +306,7 @@ class _MPC:
         if not isinstance(config, MPCConfig):
             raise ConfigError(f"config must be an MPCConfig, got {type(config).__name__}")
         self.config = config
-        self.structure = QPStructure(config, track_theta=self.track_theta)
+        self.structure = self._make_structure()
         self.layout = self.structure.layout
         hp = config.horizon
         self._u_min = np.array(config.u_min)
@@ -383,6 +391,9 @@ class _MPC:
         )
 
     # -- internals ------------------------------------------------------------------------------------
+    def _make_structure(self) -> QPStructure:
+        return QPStructure(self.config, track_theta=self.track_theta)
+
     def _reset_schedule(self) -> None:
         pass
 
@@ -472,4 +483,8 @@ class NominalMPC(_MPC):
 def make_mpc(name: str, config: MPCConfig) -> NominalMPC | LPVMPC:
     """The controller called ``name`` (one of :data:`CONTROLLERS`) for ``config``."""
     choice("controller", name, CONTROLLERS)
+    if name == "robust":
+        from twin.control.robust import RobustMPC  # robust.py builds on this module
+
+        return RobustMPC(config)
     return LPVMPC(config) if name == "lpv" else NominalMPC(config)
