@@ -247,3 +247,25 @@ def test_twin_robot_scales_a_too_fast_command_uniformly():
     full = kinematics.twist_to_wheel_speeds(np.array([0.5, 0.5, 0.5]))
     np.testing.assert_allclose(w / np.linalg.norm(w), full / np.linalg.norm(full))
     assert r.limited_commands == 1
+
+
+def test_any_failure_mid_run_stops_the_robot_first():
+    # fail safe: an exception from the robot (or anywhere in the loop) commands zero before it propagates
+    class FailingRobot(TwinRobot):
+        stops = 0
+
+        def advance(self, duration):
+            if self.time() >= 1.0:
+                raise RuntimeError("link lost")
+            super().advance(duration)
+
+        def stop(self):
+            FailingRobot.stops += 1
+            super().stop()
+
+    base = make_robot("kinematic")
+    robot = FailingRobot(base.plant, base.pid)
+    with pytest.raises(RuntimeError, match="link lost"):
+        run_closed_loop(RunConfig(plant="kinematic", noise=0.0, duration=5.0), robot=robot)
+    assert FailingRobot.stops == 1
+    assert np.array_equal(robot.wheel_reference(), np.zeros(3))

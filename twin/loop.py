@@ -262,8 +262,8 @@ def run_closed_loop(
                     f"and the run ended at t = {t_end:.2f} s"
                 )
                 break
-    except KeyboardInterrupt:
-        interrupted = True
+    except BaseException as e:  # Ctrl-C, a robot fault or a bug: the robot stops before anything else
+        interrupted = isinstance(e, KeyboardInterrupt)
         robot.stop()
         raise
     finally:
