@@ -397,6 +397,13 @@ def test_export_urdf_writes_under_runs_by_default(tmp_path, capsys, monkeypatch)
     assert [p.name for p in tmp_path.iterdir()] == ["runs"]  # nothing in the working directory's root
     assert main(["export-urdf", "--out", str(tmp_path)]) == 2
     assert "is a folder; give a file" in capsys.readouterr().err
+    assert main(["export-urdf"]) == 0  # an earlier export is written over without --force
+    notes = tmp_path / "notes.urdf"
+    notes.write_text("<robot name='mine'/>\n")
+    assert main(["export-urdf", "--out", str(notes)]) == 2
+    assert "--force" in capsys.readouterr().err and notes.read_text() == "<robot name='mine'/>\n"
+    assert main(["export-urdf", "--out", str(notes), "--force"]) == 0
+    assert notes.read_text().startswith("<?xml")
 
 
 def test_what_commands_write_by_default_is_ignored_by_git():

@@ -135,6 +135,10 @@ def _case(name: str, tmp: Path) -> tuple[list[str], list[str]]:
         return ["drive", "--duration", "0.1", "--out", str(full)], [str(full), "--force"]
     if name == "sweep-out-not-empty":
         return ["sweep", "--set", "run.duration=1", "--out", str(full)], [str(full), "--force"]
+    if name == "identify-out-not-empty":
+        return ["identify-motor", "--duration", "0.1", "--out", str(full)], [str(full), "--force"]
+    if name == "export-urdf-over-other-file":
+        return ["export-urdf", "--out", str(f)], [str(f), "--force"]
     raise AssertionError(name)
 
 
@@ -144,7 +148,8 @@ CASES = [
     "calibrate-binary-csv", "calibrate-non-utf8-csv", "calibrate-empty-csv", "calibrate-odometry-1e308",
     "config-non-utf8", "config-binary", "config-empty", "config-comments-only", "config-truncated",
     "world-non-utf8", "profile-empty", "run-period", "run-period-long", "serve-fault-onset",
-    "run-out-not-empty", "drive-out-not-empty", "sweep-out-not-empty",
+    "run-out-not-empty", "drive-out-not-empty", "sweep-out-not-empty", "identify-out-not-empty",
+    "export-urdf-over-other-file",
 ]  # fmt: skip
 
 

@@ -197,3 +197,23 @@ def test_clear_errors_for_missing_and_malformed_folders(tmp_path, capsys):
     assert main(["compare", str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err
     assert "does not exist" in err and "Traceback" not in err
+
+
+def test_compare_out_writes_over_its_own_report_but_not_into_a_folder_of_other_files(tmp_path, capsys):
+    p = _path(T)
+    run = tmp_path / "mirror"
+    _write(run / "twin", p, T)
+    _write(run / "real", p, T)
+    out = tmp_path / "cmp"
+    args = ["compare", str(run), "--no-figures", "--out", str(out)]
+    assert main(args) == 0
+    assert main(args) == 0  # its own earlier report: written over without --force
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "keep.txt").write_text("someone's data\n")
+    capsys.readouterr()
+    assert main(["compare", str(run), "--no-figures", "--out", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert str(other) in err and "--force" in err and not (other / "compare.json").exists()
+    assert main(["compare", str(run), "--no-figures", "--out", str(other), "--force"]) == 0
+    assert (other / "keep.txt").read_text() == "someone's data\n" and (other / "compare.json").is_file()

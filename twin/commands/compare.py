@@ -14,6 +14,7 @@ import json
 import math
 from pathlib import Path
 
+from twin._validate import output_dir
 from twin.cli import Summary
 from twin.experiments.metrics import SIGNALS, compare_logs, load_pair, write_figures
 from twin.serialize import jsonable
@@ -35,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="pose to compare: ground truth, odometry, or auto (truth if both have it)",
     )
     p.add_argument("--out", type=Path, default=None, help="folder for compare.json and the figures")
+    p.add_argument(
+        "--force", action="store_true", help="write into --out even if it holds files of something else"
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
 
 
@@ -44,7 +48,9 @@ def _cm(v: float) -> str:
 
 def run(args: argparse.Namespace) -> Summary:
     a, b, names, out = load_pair(args.run, args.other)
-    out = args.out or out
+    if args.out is not None:
+        # a folder of an earlier compare (it holds compare.json) is written over; anything else needs --force
+        out = output_dir("--out", args.out, force=args.force, resume_marker=REPORT)
     comp, aligned = compare_logs(a, b, names=names, signal=args.signal)
     figures = {} if args.no_figures else write_figures(comp, aligned, out)
     comp = dataclasses.replace(comp, figures=figures)

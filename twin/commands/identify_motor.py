@@ -15,6 +15,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from twin._validate import output_dir
 from twin.cli import Summary
 from twin.errors import ConfigError
 from twin.experiments.identification import (
@@ -43,6 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rpm", default="1000", help="motor set point of the step in [rpm] (default 1000)")
     p.add_argument("--duration", default="1.0", help="time recorded after the step in [s] (default 1)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/identify-<timestamp>)")
+    p.add_argument("--force", action="store_true", help="write into --out even if it already holds files")
     p.add_argument(
         "--profile",
         metavar="NAME|FILE",
@@ -132,6 +134,7 @@ def run(args: argparse.Namespace) -> Summary:
         duration=_float("duration", args.duration),
     )
     out = args.out or Path("runs") / f"identify-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    out = output_dir("--out", out, force=args.force)
     data = write_outputs(ident, out)
     data["out"] = str(out)
     what = "wheel PID + motor" if ident.loop == "pid" else "motor alone"
