@@ -99,6 +99,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="write into --out even if it already holds files")
     p.add_argument("--no-record", action="store_true", help="skip run.rrd and the figures")
     p.add_argument("--spawn", action="store_true", help="open a rerun viewer on the recording at the end")
+    from twin.viz.live import add_live_argument
+
+    add_live_argument(p)
 
 
 def _number(name: str, text: str | None, kind: type = float) -> Any:
@@ -219,6 +222,15 @@ def world_overrides(args: argparse.Namespace) -> dict[str, Any]:
     if args.avoid is not None:
         ov["avoidance.mode"] = args.avoid
     return ov
+
+
+def open_live(args: argparse.Namespace, command: str) -> Any:
+    """The ``--live`` stream of a one-run command (None without ``--live``): the target checked and
+    started now, before anything runs; the stream opened when the experiment is built."""
+    from twin.viz.live import LiveRun, parse_live
+
+    target = parse_live(getattr(args, "live", None))
+    return None if target is None else LiveRun(target, command)
 
 
 def _default_out() -> Path:
@@ -344,8 +356,9 @@ def run(args: argparse.Namespace) -> Summary:
     result = None
     record_note = None
     files: list[str] = []
+    live = open_live(args, "twin run")
     try:
-        result = run_experiment(cfg, out=out, show_progress=True)
+        result = run_experiment(cfg, out=out, show_progress=True, on_build=live.on_build if live else None)
     except ConfigError:  # found while building, before anything was written: leave no empty folder
         remove_if_empty(new_dirs)
         raise
@@ -356,6 +369,8 @@ def run(args: argparse.Namespace) -> Summary:
         )
         raise
     finally:
+        if live is not None:
+            live.close(out / SUMMARY_FILE)
         if not args.no_record and (out / "timeseries.csv").is_file():
             try:
                 files, record_note = _record(out, result, args.spawn)
@@ -401,6 +416,11 @@ def run(args: argparse.Namespace) -> Summary:
     lines.extend(fault_lines(s.get("faults")))
     if result.stopped:
         lines.append(f"  STOPPED: {result.stopped}")
+    if live is not None and live.stats is not None:
+        from twin.viz.live import summary_lines
+
+        lines.extend(summary_lines(live.stats))
+        s["live"] = live.stats_dict()
     lines.append(f"  run folder: {out}" + (f" ({', '.join(files)})" if files else ""))
     if record_note:
         lines.append(f"  {record_note}")

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -209,16 +210,21 @@ def run_experiment(
     *,
     out: str | Path | None = None,
     show_progress: bool = False,
+    on_build: Callable[[Experiment, RunRecorder], Any] | None = None,
     **build_kwargs: Any,
 ) -> RunResult:
     """Build ``config``, run it to the end with a `RunRecorder` (run folder at ``out`` if given).
 
-    ``build_kwargs`` go to `twin.experiments.loop.build` (``robot``, ``reference``, ``mpc``).
+    ``on_build(experiment, recorder)`` is called before the first step (e.g. to add an observer, such as
+    a live stream, `twin.viz.live`); ``build_kwargs`` go to `twin.experiments.loop.build` (``robot``,
+    ``reference``, ``mpc``).
     """
     from twin.progress import progress
 
     exp = build(config, **build_kwargs)
     rec = RunRecorder(exp, out)
+    if on_build is not None:
+        on_build(exp, rec)
     bar = progress(exp.duration, "twin run") if show_progress else None
     interrupted = False
     try:

@@ -24,6 +24,9 @@ Entity paths, for a run logged under the name ``NAME`` (a single run leaves ``NA
     /plots/NAME/cmd/{vx,vy,omega}         applied local twist [m/s, m/s, rad/s]
     /plots/NAME/mpc/solve_time, status    MPC solve time [ms] and status code, at MPC steps only
     /plots/NAME/ir/irN, /plots/NAME/bumper   distance readings [m] and bumper state (0/1)
+    /plots/difference/{x,y,theta}         a mirror's real − twin pose (``record_runs(difference=...)``)
+
+The same logger streams a running experiment live (`twin.viz.live`), a batch of rows at a time.
 
 Each plot entity holds only the finite samples of its column, so a complete twin run has exactly
 ``len(log)`` rows on ``/plots/x/truth``. θ series are unwrapped for plotting (same angles, no 2π jumps).
@@ -53,6 +56,8 @@ from twin.runlog import RunLog
 APP_ID = "twin"
 TIMELINE = "time"
 RRD_NAME = "run.rrd"
+DIFFERENCE = "difference"
+"""Plot group (and ``/plots/difference/{x,y,theta}``) of a mirror's real − twin pose."""
 
 _MAP_COLORS = {
     "wall": (190, 190, 184, 255),
@@ -341,14 +346,7 @@ class _RunLogger:
     # ------------------------------------------------------------------------------------------- world
     def log_world(self) -> None:
         W = self.world
-        for kind, pose in self.poses.items():
-            ok = np.isfinite(pose).all(axis=1)
-            strip = np.column_stack([pose[ok, :2], np.full(ok.sum(), 0.002 + 0.001 * len(kind))])
-            self.rec.log(
-                f"{W}/path/{POSE_KINDS[kind]}",
-                rr.LineStrips3D([strip], colors=[self.color(kind)], radii=[0.004]),
-                static=True,
-            )
+        self.log_paths()
         for kind in ("ref", "est"):
             if kind in self.poses and (kind != "est" or "true" in self.poses):
                 self.heading_arrows(f"{W}/pose/{POSE_KINDS[kind]}", self.poses[kind], self.color(kind))
@@ -357,6 +355,17 @@ class _RunLogger:
             return
         self.log_robot(f"{W}/robot", self.poses[actual])
         self.log_plans(f"{W}/plan")
+
+    def log_paths(self) -> None:
+        """The whole paths so far, one static line strip per pose kind."""
+        for kind, pose in self.poses.items():
+            ok = np.isfinite(pose).all(axis=1)
+            strip = np.column_stack([pose[ok, :2], np.full(ok.sum(), 0.002 + 0.001 * len(kind))])
+            self.rec.log(
+                f"{self.world}/path/{POSE_KINDS[kind]}",
+                rr.LineStrips3D([strip], colors=[self.color(kind)], radii=[0.004]),
+                static=True,
+            )
 
     def heading_arrows(self, path: str, pose: np.ndarray, color: tuple) -> None:
         ok = np.isfinite(pose).all(axis=1)
@@ -586,6 +595,48 @@ class _RunLogger:
         )
 
 
+def pose_difference(real: RunLog, twin: RunLog) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """Real − twin pose at the real run's times (the twin interpolated, θ wrapped): times [s], ``(N, 3)``
+    [m, m, rad] and the pose kind compared (truth when both have it, else odometry); None if neither."""
+    for kind in ("true", "odom"):
+        a, b = _pose(real, kind), _pose(twin, kind)
+        if a is None or b is None:
+            continue
+        ok_a, ok_b = np.isfinite(a).all(axis=1), np.isfinite(b).all(axis=1)
+        ta, tb = np.asarray(real["t"], dtype=float)[ok_a], np.asarray(twin["t"], dtype=float)[ok_b]
+        if len(tb) < 2:
+            continue
+        inside = (ta >= tb[0]) & (ta <= tb[-1])
+        if not inside.any():
+            continue
+        bb = b[ok_b]
+        at = np.column_stack([np.interp(ta[inside], tb, bb[:, i]) for i in range(3)])
+        d = a[ok_a][inside] - at
+        d[:, 2] = wrap_angle(d[:, 2])
+        return ta[inside], d, kind
+    return None
+
+
+def log_difference(rec: rr.RecordingStream, t: np.ndarray, d: np.ndarray, kind: str) -> list[str]:
+    """Log a `pose_difference` under ``/plots/difference/{x,y,theta}``; returns the entity paths."""
+    paths = []
+    for i, axis in enumerate(("x", "y", "theta")):
+        path = f"/plots/{DIFFERENCE}/{axis}"
+        rec.log(
+            path,
+            rr.SeriesLines(names=[f"{axis} real − twin ({POSE_KINDS[kind]})"], colors=[_TINTS_XYT[i]]),
+            static=True,
+        )
+        rec.send_columns(
+            path, indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=rr.Scalars.columns(scalars=d[:, i])
+        )
+        paths.append(path)
+    return paths
+
+
+_TINTS_XYT = ((214, 39, 40, 255), (44, 160, 44, 255), (31, 119, 180, 255))
+
+
 # -------------------------------------------------------------------------------------- the blueprint
 _PLOT_TABS = (
     ("pose", ("x", "y", "theta")),
@@ -594,6 +645,7 @@ _PLOT_TABS = (
     ("command & MPC", ("cmd", "solve_time", "status")),
     ("sensors", ("ir", "bumper")),
     ("faults", ("fault_model", "fault_yaw", "fault_events")),
+    ("real − twin", (DIFFERENCE,)),
 )
 _PLOT_TITLES = {
     "x": "x [m]",
@@ -611,6 +663,7 @@ _PLOT_TITLES = {
     "fault_model": "wheel-model residuals and ± threshold [rad/s]",
     "fault_yaw": "gyro − encoder yaw rate [rad/s]; worn estimates [-]",
     "fault_events": "fault events (1 = injected, 2 = detected, 3 = reconfigured, 4 = handover)",
+    DIFFERENCE: "real − twin: x, y [m], θ [rad]",
 }
 
 
@@ -757,6 +810,7 @@ def record_runs(
     align_start: bool = False,
     params: RobotParams = ROBOTINO4,
     world: object | None = None,
+    difference: tuple[str, str] | None = None,
 ) -> Path:
     """Write several runs side by side into one ``.rrd``: ``/world/<name>/…`` and ``/plots/<name>/…``.
 
@@ -768,6 +822,7 @@ def record_runs(
         params: Robot geometry to draw.
         world: The `twin.worlds.World` to draw; None: the ``[world]`` of the run folder's
             ``config.toml`` beside ``rrd_path``, if any.
+        difference: ``(real, twin)`` run names: also plot real − twin (`pose_difference`).
 
     Returns:
         The path written.
@@ -801,6 +856,8 @@ def record_runs(
                 lg.log_plots()
                 for g, paths in lg.plot_entities.items():
                     groups.setdefault(g, []).extend(paths)
+            if difference is not None and (d := pose_difference(*(logs[n] for n in difference))):
+                groups[DIFFERENCE] = log_difference(rec, *d)
             rec.send_blueprint(_blueprint(groups, floor), make_active=True, make_default=True)
             rec.flush()
         finally:

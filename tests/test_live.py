@@ -1,0 +1,184 @@
+"""Live rerun streams (`twin.viz.live`) into a real ``rerun --serve-grpc --save FILE`` sink on 127.0.0.1.
+
+The sink's file is read back with rerun's own reader (`twin.viz.read_recording`) and compared with the run
+folder's ``run.rrd``; a sink stopped with SIGSTOP stands for a viewer that stops answering.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twin.errors import ConfigError
+from twin.experiments.config import resolve
+from twin.experiments.record import run_experiment
+from twin.viz import read_recording, read_scalars
+from twin.viz.live import LiveObserver, LiveStream, LiveTarget, experiment_setup, parse_live, start_target
+from twin.viz.viewer import rerun_executable
+
+CLI = [sys.executable, "-m", "twin.cli"]
+
+
+class Sink:
+    """``rerun --serve-grpc --save FILE`` on a free loopback port: a viewer that saves what it gets."""
+
+    def __init__(self, path: Path) -> None:
+        import socket
+
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            self.port = s.getsockname()[1]
+        self.path = path
+        self.url = f"rerun+http://127.0.0.1:{self.port}/proxy"
+        self.proc = subprocess.Popen(
+            [*rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(self.port),
+             "--save", str(path)],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", self.port), timeout=0.2).close()
+                return
+            except OSError:
+                time.sleep(0.05)
+        raise RuntimeError("rerun --serve-grpc did not listen")
+
+    def close(self) -> Path:
+        """Stop the sink (resumed first if stopped) and return its file once written."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGCONT)
+            time.sleep(0.5)  # let it take in what is still in flight
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.path
+
+
+def _read(path: Path):
+    with warnings.catch_warnings():  # a sink ended by a signal writes no footer: rerun warns, reads all
+        warnings.simplefilter("ignore")
+        return read_recording(path)
+
+
+def _scalars(path: Path, entity: str):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return read_scalars(path, entity)
+
+
+# ------------------------------------------------------------------------------------------- parsing
+def test_parse_live_targets_and_bad_urls():
+    assert parse_live(None) is None
+    assert parse_live("spawn") == LiveTarget("spawn")
+    assert parse_live("web") == LiveTarget("web")
+    url = "rerun+http://127.0.0.1:9876/proxy"
+    assert parse_live(url) == LiveTarget("url", url)
+    for bad in ("http://127.0.0.1:9876/proxy", "rerun+http://127.0.0.1:9876", "rerun+http://h:0/proxy",
+                "rerun+http://h:70000/proxy", "viewer"):  # fmt: skip
+        with pytest.raises(ConfigError, match="--live must be a rerun gRPC URL") as e:
+            parse_live(bad)
+        assert repr(bad) in str(e.value)
+
+
+def test_live_without_a_display_is_a_one_line_error_before_anything_runs(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    out = tmp_path / "run"
+    r = subprocess.run([*CLI, "run", "--duration", "1", "--out", str(out), "--live"], env=env,
+                       capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no display" in lines[0] and "--live web" in lines[0], r.stderr
+    assert not (out / "timeseries.csv").exists()  # nothing ran
+
+
+# ------------------------------------------------------------------------------------ run into a sink
+def test_a_10_s_run_streamed_into_a_grpc_sink_has_the_run_recordings_entities(tmp_path):
+    sink = Sink(tmp_path / "sink.rrd")
+    try:
+        args = ["run", "--duration", "10", "--out", str(tmp_path / "run"), "--live", sink.url, "--json"]
+        r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=300)
+    finally:
+        sink.close()
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    live = summary["live"]
+    assert live["sink"] == "ok" and live["rows_dropped"] == 0 and live["rows_sent"] == summary["samples"]
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["live"] == live
+    streamed, recorded = _read(sink.path), _read(tmp_path / "run" / "run.rrd")
+    # the same entity paths, by construction (one logger) and as the viewer received them
+    assert streamed.entities == recorded.entities
+    assert len(streamed.entities) > 50
+    # data over at least 90 % of the simulated time: the main plot's samples and their time span
+    t, x = _scalars(sink.path, "/plots/x/truth")
+    t_rec, x_rec = _scalars(tmp_path / "run" / "run.rrd", "/plots/x/truth")
+    assert t_rec[-1] == pytest.approx(10.0)
+    assert t.max() - t.min() >= 0.9 * 10.0 and len(t) >= 0.9 * len(t_rec)
+    # the values themselves: each streamed sample is the recorded one at its time
+    idx = np.searchsorted(t_rec, t)
+    assert np.array_equal(t_rec[idx], t) and np.array_equal(x_rec[idx], x)
+    for entity in ("/world/robot", "/world/plan", "/plots/wheel1/measured", "/plots/mpc/solve_time"):
+        assert streamed.rows.get(entity, 0) >= 0.9 * recorded.rows[entity], entity
+
+
+def _run_cfg(duration: float):
+    return resolve(None, {"run.duration": duration})
+
+
+def test_a_sink_that_stops_answering_mid_run_changes_no_number_and_drops_what_it_cannot_take(tmp_path):
+    # the reference: the same run without a live stream
+    plain = run_experiment(_run_cfg(20.0), out=tmp_path / "plain")
+    sink = Sink(tmp_path / "sink.rrd")
+    endpoint = start_target(parse_live(sink.url))
+    streams: list[LiveStream] = []
+
+    class StopSink:  # stops the sink process, and the sink's rerun server, 5 s into the run
+        reads = frozenset()
+
+        def on_sample(self, s):
+            if s.t >= 5.0 and streams and not hasattr(self, "done"):
+                self.done = True
+                os.kill(sink.proc.pid, signal.SIGSTOP)
+                os.kill(streams[0]._proc.pid, signal.SIGSTOP)  # the pipe to it fills at once
+
+        def on_step(self, r):
+            pass
+
+        def on_finish(self, e):
+            pass
+
+    def on_build(exp, rec):
+        streams.append(LiveStream(endpoint, experiment_setup(exp), max_batches=2))
+        exp.add_observer(LiveObserver(streams[0], rec))
+        exp.add_observer(StopSink())
+
+    try:
+        live = run_experiment(_run_cfg(20.0), out=tmp_path / "live", on_build=on_build)
+        t0 = time.monotonic()
+        stats = streams[0].close()
+        closing = time.monotonic() - t0
+    finally:
+        sink.close()
+    # the run is the same to the last bit
+    for c in plain.log.columns:
+        if c != "solve_time":
+            assert np.array_equal(plain.log[c], live.log[c], equal_nan=True), c
+    assert plain.summary["mse"] == live.summary["mse"]
+    # what could not go out was dropped and counted; nothing is lost from the books
+    assert stats.rows_dropped > 0 and stats.batches_dropped > 0
+    assert stats.rows_sent + stats.rows_dropped == len(live.log)
+    assert "stopped answering" in stats.sink and stats.latency_p50_s is None
+    assert closing < 2.0 + 3.0  # GRACE_S, then the sink is killed
+    assert streams[0]._proc.poll() is not None
