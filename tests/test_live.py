@@ -160,7 +160,7 @@ def test_a_sink_that_stops_answering_mid_run_changes_no_number_and_drops_what_it
             pass
 
     def on_build(exp, rec):
-        streams.append(LiveStream(endpoint, experiment_setup(exp), max_batches=2))
+        streams.append(LiveStream(endpoint, experiment_setup(exp), max_batches=2))  # (a run has no clock)
         exp.add_observer(LiveObserver(streams[0], rec))
         exp.add_observer(StopSink())
 
@@ -182,3 +182,66 @@ def test_a_sink_that_stops_answering_mid_run_changes_no_number_and_drops_what_it
     assert "stopped answering" in stats.sink and stats.latency_p50_s is None
     assert closing < 2.0 + 3.0  # GRACE_S, then the sink is killed
     assert streams[0]._proc.poll() is not None
+
+
+# ------------------------------------------------------------------------------------------- mirror
+def _mirror_cli(served_url: str, out: Path, sink: Sink, duration: float = 4.0, stop_after: float | None = None
+                ) -> dict:  # fmt: skip
+    args = [*CLI, "mirror", "--robot", served_url, "--duration", str(duration), "--out", str(out),
+            "--live", sink.url, "--json"]  # fmt: skip
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if stop_after is not None:
+        # stop the viewer once the mirror's loop runs (its run folder's time series has rows)
+        deadline = time.monotonic() + 120
+        csv = out / "real" / "timeseries.csv"
+        while time.monotonic() < deadline and not (csv.is_file() and csv.stat().st_size > 2000):
+            time.sleep(0.05)
+        time.sleep(stop_after)
+        os.kill(sink.proc.pid, signal.SIGSTOP)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    return json.loads(stdout)
+
+
+def test_mirror_live_streams_twin_real_and_their_difference(tmp_path):
+    from fixtures.served import served
+
+    sink = Sink(tmp_path / "sink.rrd")
+    try:
+        with served() as srv:
+            rep = _mirror_cli(srv.url, tmp_path / "m", sink)
+    finally:
+        sink.close()
+    assert rep["live"]["sink"] == "ok" and rep["live"]["rows_dropped"] == 0
+    assert json.loads((tmp_path / "m" / "mirror.json").read_text())["live"] == rep["live"]
+    streamed, recorded = _read(sink.path), _read(tmp_path / "m" / "mirror.rrd")
+    for e in ("/world/twin/robot", "/world/real/robot", "/plots/twin/x/truth", "/plots/real/x/truth",
+              "/plots/real/x/odometry", "/plots/difference/x", "/plots/difference/y",
+              "/plots/difference/theta"):  # fmt: skip
+        assert e in streamed.entities and e in recorded.entities, e
+    # the live difference is the recorded one where both have it: same parameters on both sides, so
+    # centimetres at most (the served twin's command timing differs by up to a 10 ms step)
+    t, dx = _scalars(sink.path, "/plots/difference/x")
+    t_rec, dx_rec = _scalars(tmp_path / "m" / "mirror.rrd", "/plots/difference/x")
+    assert t.max() - t.min() >= 0.8 * (t_rec.max() - t_rec.min())
+    assert np.max(np.abs(dx)) < 0.05 and np.max(np.abs(dx_rec)) < 0.05
+    assert np.interp(t, t_rec, dx_rec) == pytest.approx(dx, abs=2e-3)
+
+
+@pytest.mark.slow
+def test_mirror_command_rate_holds_with_a_viewer_that_stops_answering(tmp_path):
+    from fixtures.served import served
+
+    sink = Sink(tmp_path / "sink.rrd")
+    duration = 6.0
+    try:
+        with served() as srv:
+            rep = _mirror_cli(srv.url, tmp_path / "m", sink, duration=duration, stop_after=1.0)
+    finally:
+        sink.close()
+    served_summary = srv.summary
+    assert rep["fault"] is None and served_summary["watchdog_stops"] == 0
+    # the control stack's 20 Hz set points all went out (the client resends within the watchdog)
+    assert rep["counts"]["commands"] >= 0.9 * 20 * duration
+    assert rep["duration"] == pytest.approx(duration, abs=0.3)
+    assert rep["live"]["sink"] != "ok"  # the stream was cut at the end, the run was not

@@ -54,6 +54,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="pose the robot's first odometry reading is taken as, in [m, m, rad]")  # fmt: skip
     p.add_argument("--sid", default="twin-mirror", help="client name sent as ?sid=")
     p.add_argument("--no-record", action="store_true", help="skip the rerun recording")
+    from twin.viz.live import add_live_argument
+
+    add_live_argument(p)
 
 
 def _cm(v: Any) -> str:
@@ -87,7 +90,15 @@ def run(args: argparse.Namespace) -> Summary:
         args.out or Path("runs") / time.strftime("mirror-%Y%m%d-%H%M%S", time.gmtime()),
         force=args.force,
     )
-    result = run_mirror(args.robot, cfg, out, sid=args.sid, record=not args.no_record, show_progress=True)
+    from twin.commands.run import open_live
+
+    live = open_live(args, "twin mirror")
+    try:
+        result = run_mirror(args.robot, cfg, out, sid=args.sid, record=not args.no_record, show_progress=True,
+                            live=live)  # fmt: skip
+    finally:
+        if live is not None:
+            live.close(out / "mirror.json")
     data = mirror_report(result, args.robot)
     n_odo, n_cmd = result.counts.get("odometry", 0), result.counts.get("commands", 0)
     o_rtt, c_rtt = result.odometry_rtt, result.command_rtt
@@ -127,6 +138,11 @@ def run(args: argparse.Namespace) -> Summary:
         )
     if not result.truth_available:
         lines.append("  (the robot offers no ground truth: compared on odometry only)")
+    if live is not None and live.stats is not None:
+        from twin.viz.live import summary_lines
+
+        lines.extend(summary_lines(live.stats))
+        data["live"] = live.stats_dict()
     lines.append(
         f"  run folder   {result.run_dir}" + (f"; recording {result.recording}" if result.recording else "")
     )

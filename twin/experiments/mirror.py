@@ -500,6 +500,7 @@ def run_mirror(
     twin_perturbation: Any = None,
     record: bool = True,
     show_progress: bool = False,
+    live: Any = None,
 ) -> MirrorResult:
     """Run the control stack ``cfg`` (a `twin.experiments.ExperimentConfig`, estimator.source = odometry)
     against the robot at
@@ -507,7 +508,8 @@ def run_mirror(
 
     A link fault ends the run early (the client has already stopped the robot); Ctrl-C and SIGTERM too.
     In every case the robot is sent zero (recorded, with whether it was acknowledged), everything recorded
-    so far is kept and the outputs are still written.
+    so far is kept and the outputs are still written. ``live``: a `twin.viz.live.LiveRun` to stream to
+    (closed by the caller, after this returns: it follows the twin's rows to the end).
     """
     run_dir = Path(out)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -526,7 +528,9 @@ def run_mirror(
                 tracker = None
             mirrored = MirroredRobot(client, twin, run_dir, tracker)
             try:
-                run_experiment(cfg, robot=mirrored, out=run_dir / "real", show_progress=show_progress)
+                on_build = live.mirror(run_dir).on_build if live is not None else None
+                run_experiment(cfg, robot=mirrored, out=run_dir / "real", show_progress=show_progress,
+                               on_build=on_build)  # fmt: skip
             except RobotFault as e:
                 fault = e.fault
             except KeyboardInterrupt:
@@ -557,7 +561,8 @@ def run_mirror(
     if record and len(real_log) > 1 and len(twin_log) > 1:
         from twin.viz import record_runs
 
-        recording = record_runs(run_dir / "mirror.rrd", {"twin": twin_log, "real": real_log})
+        recording = record_runs(run_dir / "mirror.rrd", {"twin": twin_log, "real": real_log},
+                                difference=("real", "twin"))  # fmt: skip
     summary_path = run_dir / "real" / "summary.json"
     loop_summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     result = MirrorResult(

@@ -242,13 +242,16 @@ class LiveStream:
         max_batches: Batches waiting for the sink at most (`MAX_BATCHES`).
     """
 
-    def __init__(self, endpoint: Endpoint, setup: LiveSetup, max_batches: int = MAX_BATCHES) -> None:
+    def __init__(self, endpoint: Endpoint, setup: LiveSetup | None = None, max_batches: int = MAX_BATCHES
+                 ) -> None:  # fmt: skip
         self.endpoint = endpoint
         self.url = endpoint.url
         pid = None if endpoint.process is None else endpoint.process.pid
         self.stats = LiveStats(self.url, endpoint.web, viewer_pid=pid)
         self._q: queue.Queue[Any] = queue.Queue(max_batches)
         self._lock = threading.Lock()
+        self._sender: threading.Thread | None = None
+        self._closed = False
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "twin.viz.live", self.url],
             stdin=subprocess.PIPE,
@@ -257,13 +260,18 @@ class LiveStream:
             start_new_session=True,  # Ctrl-C of the run reaches the run, which ends the sink itself
             env={**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)},
         )
-        self._closed = False
         try:
-            self._write(("setup", setup))
             self._wait_ready()
         except BaseException:
             self._kill()
+            self.endpoint.close()
             raise
+        if setup is not None:
+            self.begin(setup)
+
+    def begin(self, setup: LiveSetup) -> None:
+        """Send the setup (never dropped) and start sending batches; does not wait for the sink."""
+        self._write(("setup", setup))
         self._sender = threading.Thread(target=self._send_loop, name="live-sender", daemon=True)
         self._sender.start()
 
@@ -315,6 +323,10 @@ class LiveStream:
         if self._closed:
             return self.stats
         self._closed = True
+        if self._sender is None:  # never began: nothing was streamed
+            self._kill()
+            self.endpoint.close()
+            return self.stats
         deadline = time.monotonic() + grace
         try:
             self._q.put(None, timeout=grace)
@@ -536,20 +548,34 @@ class LiveRun:
         self.endpoint = start_target(target)
         self.command = command
         self.name = name
-        self.stream: LiveStream | None = None
+        self.tails: dict[str, Path] = {}
+        self.difference: tuple[str, str] | None = None
         self.stats: LiveStats | None = None
+        # the sink process starts now, before the run: a robot's clock must not run while it starts
+        self.stream = LiveStream(self.endpoint)
         announce(self.endpoint, command)
+
+    def mirror(self, run_dir: Path) -> LiveRun:
+        """Stream a mirror run: the control stack's run as ``real``, the twin as ``twin`` (followed in its
+        ``twin/timeseries.csv`` as it is written), and real − twin."""
+        from twin.runlog import TIMESERIES
+
+        self.name = "real"
+        self.tails = {"twin": Path(run_dir) / "twin" / TIMESERIES}
+        self.difference = ("real", "twin")
+        return self
 
     def on_build(self, exp: Any, recorder: Any) -> None:
         """Open the stream for ``exp`` and watch it (`twin.experiments.record.run_experiment`'s hook)."""
-        self.stream = LiveStream(self.endpoint, experiment_setup(exp, self.name))
+        setup = experiment_setup(exp, self.name)
+        # the followed runs first, as `twin.experiments.mirror` records them (twin, then real): same tints
+        setup.sources[:0] = [_Source(n, [], tail=str(p)) for n, p in self.tails.items()]
+        setup.difference = self.difference
+        self.stream.begin(setup)
         exp.add_observer(LiveObserver(self.stream, recorder, self.name))
 
     def close(self, summary: Path | None = None) -> LiveStats | None:
         """End the stream (at most `GRACE_S` of waiting) and add its stats to ``summary`` if it exists."""
-        if self.stream is None:
-            self.endpoint.close()
-            return None
         self.stats = self.stream.close()
         if summary is not None and summary.is_file():
             patch_summary(summary, self.stats)
@@ -837,12 +863,16 @@ def sink_main(url: str) -> int:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the run ends the sink, not the terminal's Ctrl-C
+    import rerun  # noqa: F401  (the imports take the time: before the run, not in it)
+
+    import twin.viz.recorder  # noqa: F401
+
     fd = sys.stdin.fileno()
-    first = _read_frame(fd, READY_S)
-    if not isinstance(first, tuple) or first[0] != "setup":
-        return 2
-    sink = _Sink(url, first[1])
     print("ready", flush=True)
+    first = _read_frame(fd, 7 * 24 * 3600.0)
+    if not isinstance(first, tuple) or first[0] != "setup":
+        return 0  # ended before the run began
+    sink = _Sink(url, first[1])
     while True:
         msg = _read_frame(fd, 0.1 if sink.tails else 3600.0)
         if msg is ...:
