@@ -245,3 +245,34 @@ def test_mirror_command_rate_holds_with_a_viewer_that_stops_answering(tmp_path):
     assert rep["counts"]["commands"] >= 0.9 * 20 * duration
     assert rep["duration"] == pytest.approx(duration, abs=0.3)
     assert rep["live"]["sink"] != "ok"  # the stream was cut at the end, the run was not
+
+
+# -------------------------------------------------------------------------------------------- serve
+def test_serve_live_streams_the_served_twin_as_clients_drive_it(tmp_path):
+    import requests
+    from fixtures.served import served
+
+    from twin.hardware import protocol
+
+    sink = Sink(tmp_path / "sink.rrd")
+    try:
+        with served("--live", sink.url) as srv:
+            t_end = time.monotonic() + 2.0
+            while time.monotonic() < t_end:  # 0.3 m/s forward at 20 Hz, inside the watchdog
+                requests.put(srv.url + protocol.OMNIDRIVE, json=[0.3, 0.0, 0.0], timeout=1.0)
+                time.sleep(0.05)
+            truth = requests.get(srv.url + protocol.TRUTH, timeout=1.0).json()
+    finally:
+        sink.close()
+    live = srv.summary["live"]
+    assert live["sink"] == "ok" and live["rows_sent"] > 0 and live["rows_dropped"] == 0
+    streamed = _read(sink.path)
+    for e in ("/world/robot", "/world/floor", "/plots/x/truth", "/plots/x/odometry", "/plots/cmd/vx",
+              "/plots/ir/ir1"):  # fmt: skip
+        assert e in streamed.entities, e
+    _, x = _scalars(sink.path, "/plots/x/truth")
+    _, vx = _scalars(sink.path, "/plots/cmd/vx")
+    # the robot drove about 0.3 m/s × 2 s forward (its start heading is 0), as the viewer saw it
+    assert x.max() - x.min() == pytest.approx(0.6, abs=0.2)
+    assert x.max() == pytest.approx(truth["pose"][0], abs=0.1)
+    assert vx.max() == pytest.approx(0.3, abs=1e-9)

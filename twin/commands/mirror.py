@@ -54,7 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="pose the robot's first odometry reading is taken as, in [m, m, rad]")  # fmt: skip
     p.add_argument("--sid", default="twin-mirror", help="client name sent as ?sid=")
     p.add_argument("--no-record", action="store_true", help="skip the rerun recording")
-    from twin.viz.live import add_live_argument
+    from twin.live_target import add_live_argument
 
     add_live_argument(p)
 

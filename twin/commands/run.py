@@ -99,7 +99,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="write into --out even if it already holds files")
     p.add_argument("--no-record", action="store_true", help="skip run.rrd and the figures")
     p.add_argument("--spawn", action="store_true", help="open a rerun viewer on the recording at the end")
-    from twin.viz.live import add_live_argument
+    from twin.live_target import add_live_argument
 
     add_live_argument(p)
 
@@ -227,10 +227,14 @@ def world_overrides(args: argparse.Namespace) -> dict[str, Any]:
 def open_live(args: argparse.Namespace, command: str) -> Any:
     """The ``--live`` stream of a one-run command (None without ``--live``): the target checked and
     started now, before anything runs; the stream opened when the experiment is built."""
-    from twin.viz.live import LiveRun, parse_live
+    from twin.live_target import parse_live
 
     target = parse_live(getattr(args, "live", None))
-    return None if target is None else LiveRun(target, command)
+    if target is None:
+        return None
+    from twin.viz.live import LiveRun
+
+    return LiveRun(target, command)
 
 
 def _default_out() -> Path:

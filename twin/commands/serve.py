@@ -101,6 +101,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar=("X", "Y", "THETA"),
         help="start pose of the served twin in [m, m, rad]",
     )
+    from twin.live_target import add_live_argument
+
+    add_live_argument(p)
     p.epilog = (
         f"Robot routes: {', '.join(ROUTES)}. Twin-only: {', '.join(TWIN_ROUTES)}. "
         "No command for 200 ms stops the twin; twists beyond the wheel speed limit are scaled down. "
@@ -163,6 +166,9 @@ def run(args: argparse.Namespace) -> Summary:
             file=sys.stderr,
             flush=True,
         )
+    from twin.live_target import parse_live
+
+    target = parse_live(getattr(args, "live", None))
     servers: list[TwinServer] = []
     try:
         for i in range(args.robots):
@@ -200,8 +206,16 @@ def run(args: argparse.Namespace) -> Summary:
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _terminate)
     interrupted = False
+    try:
+        live = None if target is None else _open_live(target, servers, params, world, start)
+    except BaseException:
+        for s in servers:
+            s.stop()
+        raise
     for s in servers:
         s.start()
+    if live is not None:
+        live[1].start()
     print(f"twin serve: serving the twin on {urls} (Ctrl-C to stop)", file=out, flush=True)
     if camera is not None:
         why = next((w for w in camera if w is not None), None)
@@ -216,6 +230,10 @@ def run(args: argparse.Namespace) -> Summary:
     finally:
         for s in servers:
             s.stop()
+        live_stats = None
+        if live is not None:
+            live[1].stop()
+            live_stats = live[0].close()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     st = server.stats()
@@ -231,6 +249,7 @@ def run(args: argparse.Namespace) -> Summary:
         "odometry": asdict(server.twin.params.odometry),
         "faults": server.applied_faults,
         "camera": "not checked (MUJOCO_GL unset)" if camera is None else next((w for w in camera if w), "ok"),
+        "live": None if live_stats is None else asdict(live_stats),
     }
     text = "\n".join(
         [
@@ -249,6 +268,40 @@ def run(args: argparse.Namespace) -> Summary:
                 f"  fault at {f['t']:g} s: {f['body']}" + (f" FAILED: {f['error']}" if "error" in f else "")
                 for f in server.applied_faults
             ),
+            *(_live_lines(live_stats) if live_stats is not None else []),
         ]
     )
     return Summary(text, data)
+
+
+def _live_lines(stats: Any) -> list[str]:
+    from twin.viz.live import summary_lines
+
+    return summary_lines(stats)
+
+
+def _open_live(target: Any, servers: list[TwinServer], params: RobotParams, world: Any,
+               start: tuple[float, float, float]) -> tuple[Any, Any]:  # fmt: skip
+    """``--live``: the stream (started before the physics) and the poller of the served states."""
+    from twin.viz.live import (
+        LiveSetup,
+        LiveStream,
+        ServedPoller,
+        _Source,
+        announce,
+        start_target,
+        world_table,
+    )
+
+    endpoint = start_target(target)
+    names = [""] if len(servers) == 1 else [f"robot{i}" for i in range(len(servers))]
+    reach = 2.0  # [m] of floor around the start without a world
+    floor = [(start[0] - reach, start[1] - reach), (start[0] + reach, start[1] + reach)]
+    if world is not None:
+        x_lo, y_lo, x_hi, y_hi = world.bounds
+        floor = [(x_lo, y_lo), (x_hi, y_hi)]
+    setup = LiveSetup([_Source(n, list(ServedPoller.COLUMNS)) for n in names], params, world_table(world),
+                      floor, recording_id="serve")  # fmt: skip
+    stream = LiveStream(endpoint, setup)
+    announce(endpoint, "twin serve")
+    return stream, ServedPoller(stream, servers, names)

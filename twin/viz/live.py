@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from twin.errors import ConfigError
+from twin.live_target import SPAWN, URL, LiveTarget, parse_live  # noqa: F401  (re-exported)
 
 BATCH_S = 0.05
 """Wall seconds of samples per batch [s] (a viewer sees the run at about 20 Hz)."""
@@ -62,36 +63,7 @@ LATENCIES = 100_000
 """Row latencies kept by the sink for p50/p99 (the most recent)."""
 WEB_MEMORY = "256MiB"
 """Server memory of ``--live web``'s gRPC server (oldest data dropped beyond it)."""
-SPAWN, WEB, URL = "spawn", "web", "url"
-SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
-_URL = re.compile(r"(rerun(\+https?)?)://(?P<host>[^/:]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})/proxy")
 _HEADER = struct.Struct("<I")
-
-
-@dataclass(frozen=True)
-class LiveTarget:
-    """Where a live stream goes: ``mode`` is `URL` (``url`` given), `SPAWN` (a local viewer) or `WEB`."""
-
-    mode: str
-    url: str | None = None
-
-
-def parse_live(text: str | None) -> LiveTarget | None:
-    """``--live``'s value: None (not given), ``spawn`` (given without a value), ``web`` or a proxy URL."""
-    if text is None:
-        return None
-    t = text.strip()
-    if t in ("", SPAWN):
-        return LiveTarget(SPAWN)
-    if t == WEB:
-        return LiveTarget(WEB)
-    m = _URL.fullmatch(t)
-    if m is None or not 1 <= int(m["port"]) <= 65535:
-        raise ConfigError(
-            f"--live must be a rerun gRPC URL (rerun+http://HOST:PORT/proxy, PORT 1-65535; schemes "
-            f"{', '.join(SCHEMES)}), 'web', or nothing (a local viewer); got {text!r}"
-        )
-    return LiveTarget(URL, t)
 
 
 @dataclass
@@ -602,21 +574,6 @@ def summary_lines(stats: LiveStats) -> list[str]:
     )
     text = f"  live         {where}: {s.rows_sent} samples streamed, {s.rows_dropped} dropped{lat}"
     return [text] + ([f"  live         {s.sink}"] if s.sink != "ok" else [])
-
-
-def add_live_argument(p: Any) -> None:
-    """``--live [URL|web]`` on a command."""
-    p.add_argument(
-        "--live",
-        nargs="?",
-        const=SPAWN,
-        default=None,
-        metavar="URL|web",
-        help="stream to a rerun viewer as it runs: a gRPC URL (rerun+http://HOST:PORT/proxy, e.g. a viewer "
-        "or `rerun --serve-grpc`), 'web' (host rerun's web viewer on 127.0.0.1 and print its address), "
-        "or nothing (open a local viewer; needs a display). The run never waits for the viewer: a slow "
-        "one misses samples (counted in the summary)",
-    )
 
 
 def stats_dict(stats: LiveStats) -> dict[str, Any]:
