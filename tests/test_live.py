@@ -276,3 +276,36 @@ def test_serve_live_streams_the_served_twin_as_clients_drive_it(tmp_path):
     assert x.max() - x.min() == pytest.approx(0.6, abs=0.2)
     assert x.max() == pytest.approx(truth["pose"][0], abs=0.1)
     assert vx.max() == pytest.approx(0.3, abs=1e-9)
+
+
+# ------------------------------------------------------------------------------------- the browser
+FLOOR_RGB = (60, 80, 100)
+"""`twin.viz.recorder`'s floor slab colour (what the viewer draws under the robot, shaded a little)."""
+
+
+def _floor_share(png: bytes) -> float:
+    """Share of the 3-D view's pixels (the left half) that show the floor."""
+    import io
+
+    from PIL import Image
+
+    im = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+    view = im[60:-60, : im.shape[1] // 2]
+    return float((np.abs(view - np.array(FLOOR_RGB)).max(axis=2) <= 25).mean())
+
+
+@pytest.mark.slow
+def test_live_web_viewer_page_shows_the_scene_in_a_headless_browser(tmp_path):
+    from fixtures.browser import chromium, screenshot_until
+
+    if chromium() is None:
+        pytest.skip("no Chromium on this machine (apt-get install chromium): the browser check needs one")
+    pytest.importorskip("websockets", reason="the DevTools protocol client (websockets) is not installed")
+    from fixtures.served import served
+
+    with served("--live", "web") as srv:
+        url = next(w for line in srv.said for w in line.split() if w.startswith("http://127.0.0.1:"))
+        png, ok = screenshot_until(url, lambda p: _floor_share(p) > 0.1)
+    (tmp_path / "viewer.png").write_bytes(png)
+    assert ok, f"the floor covers {_floor_share(png):.1%} of the 3-D view ({tmp_path / 'viewer.png'})"
+    assert srv.summary["live"]["web"] == url and srv.summary["live"]["rows_sent"] > 0
