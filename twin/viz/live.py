@@ -47,8 +47,9 @@ import numpy as np
 from twin.errors import ConfigError
 from twin.live_target import SPAWN, URL, LiveTarget, parse_live  # noqa: F401  (re-exported)
 
-BATCH_S = 0.05
-"""Wall seconds of samples per batch [s] (a viewer sees the run at about 20 Hz)."""
+BATCH_S = 0.1
+"""Wall seconds of samples per batch [s]: a viewer sees the run at about 10 Hz (each batch costs the sink
+about 30 ms of CPU, one rerun chunk per entity, whatever its size)."""
 MAX_BATCHES = 64
 """Batches waiting for the sink process at most; beyond them batches are dropped (and counted)."""
 GRACE_S = 2.0
@@ -619,6 +620,40 @@ class _OnceStatic:
         self.rec.set_time(*args, **kw)
 
 
+def _live_logger() -> type:
+    """`twin.viz.recorder._RunLogger` that does not rebuild what is logged already (the plot styles, the
+    wheels' rollers): a batch logs only its rows' temporal data after the first."""
+    import rerun as rr
+
+    from twin.viz.recorder import _RunLogger
+
+    class LiveLogger(_RunLogger):
+        def scalar(self, group: str, path: str, values: np.ndarray, series: str, color: tuple, *,
+                   points: bool = False) -> None:  # fmt: skip
+            if path not in self.rec.seen:
+                return super().scalar(group, path, values, series, color, points=points)
+            ok = np.isfinite(values)
+            if ok.any():
+                self.send(path, ok, rr.Scalars.columns(scalars=values[ok]))
+                self.plot_entities.setdefault(group, []).append(path)
+
+        def log_wheels(self, R: str, ok: np.ndarray) -> None:
+            if f"{R}/wheel1/spin/rollers" not in self.rec.seen:
+                return super().log_wheels(R, ok)
+            angles = self.wheel_angles()
+            if angles is None:
+                return
+            from twin.viz.recorder import _yaw_quaternions
+
+            for n in (1, 2, 3):
+                a = angles[:, n - 1]
+                aok = ok & np.isfinite(a)
+                spin = rr.Transform3D.columns(quaternion=_yaw_quaternions(a[aok]))
+                self.send(f"{R}/wheel{n}/spin", aok, spin)
+
+    return LiveLogger
+
+
 class _Sink:
     """The sink process's state: per run the logger's running parts, the groups for the blueprint."""
 
@@ -629,6 +664,7 @@ class _Sink:
 
         self.R = R
         self.rr = rr
+        self.Logger = _live_logger()
         self.setup = setup
         self.rec = rr.RecordingStream(R.APP_ID, recording_id=setup.recording_id, send_properties=False)
         self.rec.set_sinks(rr.GrpcSink(url))
@@ -669,7 +705,7 @@ class _Sink:
             log.plans = np.stack(plans)
         if faults:
             log.meta["faults"] = faults
-        lg = R._RunLogger(self.once, log, name, self.index[name], 0.0, self.setup.params)
+        lg = self.Logger(self.once, log, name, self.index[name], 0.0, self.setup.params)
         if self.world is not None:
             R._log_world_map(self.once, self.world, lg.t)
         lg.log_world()
