@@ -309,3 +309,26 @@ def test_live_web_viewer_page_shows_the_scene_in_a_headless_browser(tmp_path):
     (tmp_path / "viewer.png").write_bytes(png)
     assert ok, f"the floor covers {_floor_share(png):.1%} of the 3-D view ({tmp_path / 'viewer.png'})"
     assert srv.summary["live"]["web"] == url and srv.summary["live"]["rows_sent"] > 0
+
+
+# -------------------------------------------------------------------------------------------- sweep
+def test_sweep_of_one_run_streams_it_and_a_larger_sweep_is_refused(tmp_path):
+    from twin.experiments.sweep import read_table
+
+    args = ["sweep", "--seeds", "0-1", "--out", str(tmp_path / "two"), "--live", "rerun+http://127.0.0.1:9/proxy"]
+    r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "this sweep has 2 runs" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    sink = Sink(tmp_path / "sink.rrd")
+    try:
+        args = ["sweep", "--seeds", "3", "--set", "run.duration=5", "--workers", "1", "--no-figures",
+                "--out", str(tmp_path / "one"), "--live", sink.url, "--json"]  # fmt: skip
+        r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=300)
+    finally:
+        sink.close()
+    assert r.returncode == 0, r.stderr
+    (row,) = read_table(next((tmp_path / "one").glob("results.*")))
+    assert row["live.sink"] == "ok" and row["live.rows_dropped"] == 0
+    assert row["live.rows_sent"] == row["samples"]
+    t, _ = _scalars(sink.path, "/plots/x/truth")
+    assert len(t) == row["samples"] and t.max() == pytest.approx(5.0)

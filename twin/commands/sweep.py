@@ -58,6 +58,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--metric", default="mse.xy", help="figure of the printed table (default mse.xy [m²])")
     p.add_argument("--retry-failed", action="store_true", help="run again the runs that failed before")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    from twin.live_target import add_live_argument
+
+    add_live_argument(p)
 
 
 def _int(name: str, text: str | None, lo: int, hi: int) -> int | None:
@@ -105,10 +108,35 @@ def run(args: argparse.Namespace) -> Summary:
     sweep = build_sweep(args)
     workers = _int("workers", args.workers, 1, 1024)
     out = args.out if args.out is not None else _default_out()
-    from twin.experiments.sweep import aggregate_text, default_workers, run_sweep
+    from twin.experiments.sweep import default_workers
 
     workers = workers or default_workers()
-    res = run_sweep(
+    from twin.live_target import parse_live
+
+    target = parse_live(args.live)
+    endpoint = None
+    if target is not None:
+        if (n := len(sweep.runs())) != 1:  # before a viewer is started for nothing
+            raise ConfigError(
+                f"--live streams a single run; this sweep has {n} runs (give each axis one value and one "
+                "seed, e.g. --seeds 0)"
+            )
+        from twin.viz.live import announce, start_target
+
+        endpoint = start_target(target)
+        announce(endpoint, "twin sweep")
+    try:
+        res = _run(args, sweep, out, workers, endpoint)
+    finally:
+        if endpoint is not None:
+            endpoint.close()
+    return _summary(args, sweep, res, workers)
+
+
+def _run(args: argparse.Namespace, sweep: Any, out: Path, workers: int, endpoint: Any) -> Any:
+    from twin.experiments.sweep import run_sweep
+
+    return run_sweep(
         sweep,
         out,
         workers=workers,
@@ -128,7 +156,13 @@ def run(args: argparse.Namespace) -> Summary:
             ),
         ),
         show_progress=True,
+        live=None if endpoint is None else endpoint.url,
     )
+
+
+def _summary(args: argparse.Namespace, sweep: Any, res: Any, workers: int) -> Summary:
+    from twin.experiments.sweep import aggregate_text
+
     engine = (
         f"Dask at {args.scheduler}"
         if args.scheduler
@@ -151,6 +185,10 @@ def run(args: argparse.Namespace) -> Summary:
             "  note: MuJoCo gives a contact its pair's larger friction, so robot.floor_friction below the "
             "rollers' does not lower traction; sweep robot.friction (floor and rollers) for that"
         )
+    live = next((r for r in res.rows if "live.rows_sent" in r), None)
+    if live is not None:
+        lines.append(f"  live         {live['live.target']}: {live['live.rows_sent']} samples streamed, "
+                     f"{live['live.rows_dropped']} dropped ({live['live.sink']})")  # fmt: skip
     errors = [r for r in res.rows if r.get("error")]
     if errors:
         lines.append(f"  first error (run {errors[0]['run']}): {errors[0]['error']}")

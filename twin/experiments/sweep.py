@@ -362,9 +362,11 @@ def _point_text(point: Mapping[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------------------------- one run
-def _task(spec: RunSpec, out: Path | None, keep_runs: bool, reuse_models: bool = True) -> dict[str, Any]:
+def _task(spec: RunSpec, out: Path | None, keep_runs: bool, reuse_models: bool = True,
+          live: str | None = None) -> dict[str, Any]:  # fmt: skip
     run_dir = str(out / "runs" / spec.key) if keep_runs and out is not None else None
     return {
+        "live": live,
         "index": spec.index,
         "key": spec.key,
         "axes": dict(spec.axes),
@@ -436,8 +438,21 @@ def execute(task: Mapping[str, Any]) -> dict[str, Any]:
     try:
         cfg = ExperimentConfig.from_dict(task["config"])
         # a worker's runs of the same robot share one compiled model (`twin.sim.reusing_models`)
-        with reusing_models() if task.get("reuse_models", True) else contextlib.nullcontext():
-            result = run_experiment(cfg, out=task.get("run_dir"))
+        live = None
+        if task.get("live"):  # a single run streamed to a viewer (`twin.viz.live`)
+            from twin.viz.live import Endpoint, LiveStream, attach
+
+            live = LiveStream(Endpoint(task["live"]))
+        try:
+            with reusing_models() if task.get("reuse_models", True) else contextlib.nullcontext():
+                result = run_experiment(cfg, out=task.get("run_dir"), on_build=attach(live) if live else None)
+        finally:
+            if live is not None:
+                from dataclasses import asdict
+
+                stats = asdict(live.close())
+        if live is not None:
+            result.summary["live"] = stats
     except Exception as e:  # a failing run is recorded, never stops the sweep
         msg = " ".join(f"{type(e).__name__}: {e}".split())
         return failed_row(task, msg, time.perf_counter() - t0) | {"worker_pid": os.getpid()}
@@ -983,12 +998,14 @@ def run_sweep(
     on_row: OnRow | None = None,
     reuse_models: bool = True,
     force: bool = False,
+    live: str | None = None,
 ) -> SweepResult:
     """Run every run of ``sweep`` not yet in ``out`` (see the module docstring); Ctrl-C keeps what
     finished, writes the table and re-raises. ``on_row`` sees each row as it is recorded. An existing
     folder that is not a sweep folder (no journal) and holds files is refused unless ``force``.
     ``reuse_models``: a worker copies the compiled model of an earlier run of the same robot instead of
-    building it again (identical rows; False builds every run's model, e.g. to measure the difference)."""
+    building it again (identical rows; False builds every run's model, e.g. to measure the difference).
+    ``live``: a rerun gRPC URL the run streams to (`twin.viz.live`; only for a sweep of one run)."""
     if fmt not in RESULTS_FILES:
         raise ConfigError(f"--format must be one of {', '.join(RESULTS_FILES)}; got {fmt!r}")
     workers = default_workers() if workers is None else workers
@@ -1002,7 +1019,12 @@ def run_sweep(
     done = load_journal(out / JOURNAL_FILE)
     plan_keys = {s.key for s in specs}
     finished = {k: r for k, r in done.items() if k in plan_keys and not (retry_failed and r.get("error"))}
-    todo = [_task(s, out, keep_runs, reuse_models) for s in specs if s.key not in finished]
+    if live is not None and len(specs) != 1:
+        raise ConfigError(
+            f"--live streams a single run; this sweep has {len(specs)} runs (give each axis one value "
+            "and one seed, e.g. --seeds 0)"
+        )
+    todo = [_task(s, out, keep_runs, reuse_models, live) for s in specs if s.key not in finished]
     skipped = len(specs) - len(todo)
     index_of = {s.key: s.index for s in specs}
     ran = 0

@@ -492,9 +492,11 @@ def world_table(world: Any) -> dict[str, Any] | None:
 
 
 def attach(stream: LiveStream, name: str = "") -> Any:
-    """An ``on_build`` for `twin.experiments.record.run_experiment`: stream the run under ``name``."""
+    """An ``on_build`` for `twin.experiments.record.run_experiment`: stream the run under ``name``
+    (the stream begun with the experiment's setup)."""
 
     def on_build(exp: Any, recorder: Any) -> None:
+        stream.begin(experiment_setup(exp, name))
         exp.add_observer(LiveObserver(stream, recorder, name))
 
     return on_build
