@@ -332,3 +332,31 @@ def test_sweep_of_one_run_streams_it_and_a_larger_sweep_is_refused(tmp_path):
     assert row["live.rows_sent"] == row["samples"]
     t, _ = _scalars(sink.path, "/plots/x/truth")
     assert len(t) == row["samples"] and t.max() == pytest.approx(5.0)
+
+
+# ------------------------------------------------------------------------------------------- faults
+def test_faults_campaign_of_one_run_streams_it_and_a_fault_run_streams_its_events(tmp_path):
+    args = ["faults", "--preset", "quick", "--out", str(tmp_path / "many"), "--live",
+            "rerun+http://127.0.0.1:9/proxy"]
+    r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "this campaign has 35 runs" in r.stderr
+    sink = Sink(tmp_path / "sink.rrd")
+    try:
+        args = ["faults", "--calibrate", "--free-runs", "1", "--duration", "4", "--onsets", "1",
+                "--out", str(tmp_path / "one"), "--live", sink.url, "--json"]  # fmt: skip
+        r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        rep = json.loads(r.stdout)
+        live = rep["live"]
+        assert live["sink"] == "ok" and live["rows_dropped"] == 0 and live["rows_sent"] > 0
+        # one fault run, live (twin run): the events appear as they are confirmed, on the run's clock
+        args = ["run", "--fault", "locked:2@3", "--duration", "6", "--out", str(tmp_path / "fault"),
+                "--no-record", "--live", sink.url]  # fmt: skip
+        r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+    finally:
+        sink.close()
+    streamed = _read(sink.path)
+    assert "/plots/faults/r2_model" in streamed.entities and "/plots/faults/events" in streamed.entities
+    t, code = _scalars(sink.path, "/plots/faults/events")
+    assert t[code == 1] == pytest.approx([3.0]) and 3.0 < t[code == 2].min() < 4.0

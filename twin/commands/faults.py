@@ -83,6 +83,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="output folder (default runs/faults-<timestamp>)",
     )
     p.add_argument("--force", action="store_true", help="write into --out even if it already holds files")
+    from twin.live_target import add_live_argument
+
+    add_live_argument(p)
 
 
 def apply_preset(args: argparse.Namespace) -> argparse.Namespace:
@@ -171,7 +174,23 @@ def run(args: argparse.Namespace) -> Summary:
     from twin.progress import progress
 
     cases, refs = campaign_cases(args)
+    from twin.live_target import parse_live
+
+    target = parse_live(getattr(args, "live", None))
+    if target is not None and len(cases) != 1:
+        raise ConfigError(
+            f"--live streams a single run; this campaign has {len(cases)} runs (every fault run comes with "
+            "its fault-free run: --calibrate --free-runs 1 is one run; one fault run live: twin run --fault "
+            "KIND:WHEEL@T --live)"
+        )
     out = output_dir("--out", args.out or timestamped_dir(Path("runs"), "faults-"), force=args.force)
+    live = None
+    if target is not None:
+        from twin.viz.live import LiveStream, announce, start_target
+
+        endpoint = start_target(target)
+        live = LiveStream(endpoint)
+        announce(endpoint, "twin faults")
     bar = progress(len(cases), "twin faults", unit="run")
     results: list[dict[str, Any]] = []
     journal = (out / JOURNAL_FILE).open("w", buffering=1)  # one line per finished run, as it finishes
@@ -183,7 +202,7 @@ def run(args: argparse.Namespace) -> Summary:
 
     stop: KeyboardInterrupt | None = None
     try:
-        results = run_matrix(cases, args.workers, on_done=done)
+        results = run_matrix(cases, args.workers, on_done=done, live=live)
     except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: score and write the runs that finished
         if not results:
             raise
@@ -191,6 +210,7 @@ def run(args: argparse.Namespace) -> Summary:
     finally:
         bar.close()
         journal.close()
+        live_stats = live.close() if live is not None else None
     s = score(results)
     s["interrupted"] = stop is not None
     ff = s["fault_free"]
@@ -240,6 +260,13 @@ def run(args: argparse.Namespace) -> Summary:
         f"({_fmt(100 * (s['diagnosis_share_of_loop'] or math.nan), '.2f')} % of the loop); "
         f"{60.0 / per_run:.1f} runs per minute per core"
     )
+    if live_stats is not None:
+        from dataclasses import asdict
+
+        from twin.viz.live import summary_lines
+
+        lines.extend(summary_lines(live_stats))
+        data["live"] = asdict(live_stats)
     (out / "campaign.json").write_text(json.dumps({"summary": data, "runs": results}, indent=1, default=str))
     lines.append(f"  results: {out / 'campaign.json'} (each run as it finished: {out / JOURNAL_FILE})")
     return Summary("\n".join(lines), data, exit_code=0 if stop is None else exit_code(stop))

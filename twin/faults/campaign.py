@@ -124,8 +124,9 @@ class _Track:
         pass
 
 
-def run_case(case: Case) -> dict[str, Any]:
-    """Run ``case`` and return plain data (picklable): detections, injected faults, errors, peaks, costs."""
+def run_case(case: Case, live: Any = None) -> dict[str, Any]:
+    """Run ``case`` and return plain data (picklable): detections, injected faults, errors, peaks, costs.
+    ``live``: a `twin.viz.live.LiveStream` (not yet begun) the run streams to."""
     from twin.experiments.loop import build
 
     cfg = case_config(case)
@@ -134,6 +135,11 @@ def run_case(case: Case) -> dict[str, Any]:
     c = cfg.controller
     track = _Track(np.array(c.x_min), np.array(c.x_max))
     exp.add_observer(track)
+    if live is not None:  # the stream takes the recorder's rows (kept in memory: one run)
+        from twin.experiments.record import RunRecorder
+        from twin.viz.live import attach
+
+        attach(live)(exp, RunRecorder(exp))
     exp.run()
     wall = time.perf_counter() - wall0
     mon = exp.diagnosis
@@ -195,16 +201,18 @@ def default_cases(
 
 
 def run_matrix(
-    cases: list[Case], workers: int | None = None, on_done: Callable[[dict[str, Any]], None] | None = None
+    cases: list[Case], workers: int | None = None, on_done: Callable[[dict[str, Any]], None] | None = None,
+    live: Any = None,
 ) -> list[dict[str, Any]]:
     """Run every case in ``workers`` processes (default: the CPU count, at most the cases; 1 runs in
     this process). ``on_done`` sees each result as it finishes, so an interrupt (Ctrl-C, SIGTERM) that
-    stops the campaign leaves the caller the finished runs; the workers are killed, not waited for."""
-    workers = min(workers or os.cpu_count() or 1, max(1, len(cases)))
+    stops the campaign leaves the caller the finished runs; the workers are killed, not waited for.
+    ``live``: a `twin.viz.live.LiveStream` for a campaign of one case (run in this process)."""
+    workers = 1 if live is not None else min(workers or os.cpu_count() or 1, max(1, len(cases)))
     results: list[dict[str, Any]] = []
     if workers == 1:
         for c in cases:
-            results.append(run_case(c))
+            results.append(run_case(c, live))
             if on_done:
                 on_done(results[-1])
         return results
