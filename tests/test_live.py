@@ -360,3 +360,43 @@ def test_faults_campaign_of_one_run_streams_it_and_a_fault_run_streams_its_event
     assert "/plots/faults/r2_model" in streamed.entities and "/plots/faults/events" in streamed.entities
     t, code = _scalars(sink.path, "/plots/faults/events")
     assert t[code == 1] == pytest.approx([3.0]) and 3.0 < t[code == 2].min() < 4.0
+
+
+def _running(pid: int) -> bool:
+    """The process exists and is not a zombie (an exited child not yet reaped)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_a_run_killed_outright_leaves_no_sink_process_behind(tmp_path):
+    # the sink is stuck in rerun's flush (its viewer stopped) when its run dies: it cannot read its end
+    # of input, so it must notice the run is gone by itself
+    sink = Sink(tmp_path / "sink.rrd")
+    os.kill(sink.proc.pid, signal.SIGSTOP)
+    code = (
+        "import os, time, numpy as np\n"
+        "from twin.params import ROBOTINO4\n"
+        "from twin.runlog import RUN_COLUMNS\n"
+        "from twin.viz.live import Endpoint, LiveSetup, LiveStream, _Source\n"
+        "setup = LiveSetup([_Source('', list(RUN_COLUMNS))], ROBOTINO4, None, [(0.0, 0.0), (1.0, 1.0)])\n"
+        f"s = LiveStream(Endpoint({sink.url!r}), setup)\n"
+        "rows = np.zeros((5, len(RUN_COLUMNS))); rows[:, 0] = np.arange(5) * 0.05\n"
+        "s.send('', rows, np.full(5, time.monotonic()), [], [])\n"
+        "print(s._proc.pid, flush=True)\n"
+        "time.sleep(1.0)\n"
+        "os.kill(os.getpid(), 9)\n"
+    )
+    try:
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        pid = int(r.stdout.split()[0])
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and _running(pid):
+            time.sleep(0.1)
+        alive = _running(pid)
+    finally:
+        sink.close()
+        if alive:
+            os.kill(pid, signal.SIGKILL)
+    assert r.returncode == -9 and not alive

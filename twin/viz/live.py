@@ -858,6 +858,14 @@ def sink_main(url: str) -> int:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the run ends the sink, not the terminal's Ctrl-C
+    parent = os.getppid()
+
+    def orphaned() -> None:  # a run killed outright (SIGKILL) cannot end its sink: it ends itself
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(0)
+
+    threading.Thread(target=orphaned, name="live-orphan", daemon=True).start()
     import rerun  # noqa: F401  (the imports take the time: before the run, not in it)
 
     import twin.viz.recorder  # noqa: F401
