@@ -295,7 +295,7 @@ def _mixed_contact(g1: mujoco.MjsGeom, g2: mujoco.MjsGeom) -> dict[str, object]:
     )
 
 
-def _add_floor_pairs(spec: mujoco.MjSpec, p: RobotParams) -> None:
+def _add_floor_pairs(spec: mujoco.MjSpec, p: RobotParams, prefix: str = "") -> None:
     """Explicit roller-floor contacts; the rollers leave the floor's broad phase.
 
     The floor is a plane, so the broad phase paired it with every roller anyway; listing the pairs skips
@@ -313,14 +313,14 @@ def _add_floor_pairs(spec: mujoco.MjSpec, p: RobotParams) -> None:
         mu = p.wheel(i).roller_friction
         for row in range(p.roller_rows):
             for k in range(p.rollers_per_row):
-                g = spec.geom(roller_name(i, row, k))
+                g = spec.geom(prefix + roller_name(i, row, k))
                 kw = _mixed_contact(g, floor)
                 if mu is not None:
                     f = kw["friction"]
                     kw["friction"] = [mu, mu, f[2], f[3], f[4]]
                 spec.add_pair(name=f"floor_{g.name}", geomname1="floor", geomname2=g.name, **kw)
     for name in ("chassis", "bumper"):
-        spec.geom(name).contype |= _FLOOR_BIT
+        spec.geom(prefix + name).contype |= _FLOOR_BIT
     floor.contype = 0
     floor.conaffinity = _FLOOR_BIT
 
@@ -487,6 +487,7 @@ def quantise(angles: np.ndarray, counts_per_turn: int | None) -> np.ndarray:
     return np.floor(angles / step) * step
 
 
+_QPOS_SIZE = {0: 7, 1: 4, 2: 1, 3: 1}  # mjtJoint free, ball, slide, hinge
 _STALE, _POSITIONS, _FRESH = 0, 1, 2  # what of mjData's derived quantities matches the current state
 
 
@@ -539,37 +540,102 @@ class Twin:
         self.model = compiled_model(
             scene, params, self.perturbation, tuple(obstacles), contact_pairs=contact_pairs, world=world
         )
-        self.contact_pairs = contact_pairs and self.model.npair > 0
+        self._bind(
+            self.model,
+            mujoco.MjData(self.model),
+            "",
+            control_period=control_period,
+            contact_pairs=contact_pairs,
+            lazy_sensors=lazy_sensors,
+            world=world,
+            sensor_seed=sensor_seed,
+        )
+
+    @classmethod
+    def bound(
+        cls,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        prefix: str,
+        params: RobotParams,
+        *,
+        control_period: float,
+        world: World | None = None,
+        sensor_seed: int | None = 0,
+        fleet: object | None = None,
+    ) -> Twin:
+        """A handle on the robot named ``prefix`` in a model that holds several (`twin.fleet.Fleet`): the
+        same accessors as a twin of its own, on that robot's joints, actuators, sensors and sites. The
+        fleet owns the physics; this handle's `step` stages its set points and the fleet steps them all."""
+        self = cls.__new__(cls)
+        self.perturbation = Perturbation()
+        self.params = params
+        self.model = model
+        self._bind(
+            model,
+            data,
+            prefix,
+            control_period=control_period,
+            contact_pairs=True,
+            lazy_sensors=bool(model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_SENSOR),
+            world=world,
+            sensor_seed=sensor_seed,
+            fleet=fleet,
+        )
+        return self
+
+    def _n(self, name: str) -> str:
+        """``name`` of this robot's element in the model (its prefix in front)."""
+        return self.prefix + name
+
+    def _bind(
+        self,
+        m: mujoco.MjModel,
+        data: mujoco.MjData,
+        prefix: str,
+        *,
+        control_period: float,
+        contact_pairs: bool,
+        lazy_sensors: bool,
+        world: World | None,
+        sensor_seed: int | None,
+        fleet: object | None = None,
+    ) -> None:
+        """Index the robot named ``prefix`` in ``m`` (every accessor of the twin reads through these)."""
+        self.prefix = prefix
+        self.fleet = fleet
+        n = self._n
+        self.contact_pairs = contact_pairs and m.npair > 0
         self.lazy_sensors = lazy_sensors
         if lazy_sensors:
-            self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
-        self.data = mujoco.MjData(self.model)
-        self.timestep = float(self.model.opt.timestep)
+            m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
+        self.data = data
+        self.timestep = float(m.opt.timestep)
         positive("control_period", control_period)
         self.n_substeps = multiple_of("control_period", control_period, self.timestep, "timestep")
         self.control_period = self.n_substeps * self.timestep
 
-        m = self.model
-        root = m.joint("root")
+        root = m.joint(n("root"))
         self._qadr = int(root.qposadr[0])
         self._vadr = int(root.dofadr[0])
         imu_rot = np.zeros(9)
-        mujoco.mju_quat2Mat(imu_rot, m.site("imu").quat)
+        mujoco.mju_quat2Mat(imu_rot, m.site(n("imu")).quat)
         self._imu_rot_t = imu_rot.reshape(3, 3).T.copy()  # base frame -> IMU frame
-        self._wheel_qadr = np.array([m.joint(w).qposadr[0] for w in WHEELS])
-        self._wheel_vadr = np.array([m.joint(w).dofadr[0] for w in WHEELS])
-        self._motor_ids = np.array([m.actuator(a).id for a in MOTORS])
-        self._sensor_adr = {
-            m.sensor(i).name: (int(m.sensor_adr[i]), int(m.sensor_dim[i])) for i in range(m.nsensor)
+        self._wheel_qadr = np.array([m.joint(n(w)).qposadr[0] for w in WHEELS])
+        self._wheel_vadr = np.array([m.joint(n(w)).dofadr[0] for w in WHEELS])
+        self._motor_ids = np.array([m.actuator(n(a)).id for a in MOTORS])
+        self._sensor_adr = {  # this robot's sensors, by their names without the prefix
+            m.sensor(i).name[len(prefix) :]: (int(m.sensor_adr[i]), int(m.sensor_dim[i]))
+            for i in range(m.nsensor)
+            if m.sensor(i).name.startswith(prefix)
         }
         self.distance_sensors = tuple(
-            f"ir{n + 1}" for n in range(len(self.params.distance_sensor_angles_deg))
+            n(f"ir{k + 1}") for k in range(len(self.params.distance_sensor_angles_deg))
         )
-        self._ir_adr = np.array([self._sensor_adr[n][0] for n in self.distance_sensors])
         self._gear = float(m.actuator_gear[self._motor_ids[0], 0])
         self._ctrl_limit = float(m.actuator_ctrlrange[self._motor_ids[0], 1])
         self.wheel_speed_limit = self._ctrl_limit / self._gear
-        self._base_height = float(m.body("base").pos[2])
+        self._base_height = float(m.body(n("base")).pos[2])
         self._counts = self.params.odometry.encoder_counts_per_turn
         self._odometry = Odometry.of(self.params)
         # per wheel: the roller bodies and geoms, their compiled geometry, and the floor pairs
@@ -577,7 +643,7 @@ class Twin:
         self._roller_body = [
             np.array(
                 [
-                    m.body(roller_name(i, r, k)).id
+                    m.body(n(roller_name(i, r, k))).id
                     for r in range(self.params.roller_rows)
                     for k in range(self.params.rollers_per_row)
                 ]
@@ -617,20 +683,28 @@ class Twin:
             from twin.worlds.scene import WorldDriver
 
             self.world_names = world_names(world)
-            self._world_geoms = np.array([m.geom(n).id for n in self.world_names.geoms], dtype=int)
-            if world.moving or world.robots:
+            self._world_geoms = np.array([m.geom(g).id for g in self.world_names.geoms], dtype=int)
+            if (world.moving or world.robots) and fleet is None:  # a fleet moves them for all its robots
                 self._driver = WorldDriver(m, world, self.world_names)
-        root_body = m.body("base").id
+        root_body = m.body(n("base")).id
+        self._root_body = root_body
         self._robot_geom = m.body_rootid[m.geom_bodyid] == root_body
+        if fleet is not None:  # this robot's state within the data the fleet's robots share
+            own_joints = np.flatnonzero(m.body_rootid[m.jnt_bodyid] == root_body)
+            self._own_qpos = np.concatenate(
+                [np.arange(m.jnt_qposadr[j], m.jnt_qposadr[j] + _QPOS_SIZE[m.jnt_type[j]]) for j in own_joints]
+            )
+            self._own_dof = np.flatnonzero(m.body_rootid[m.dof_bodyid] == root_body)
+            self._own_act = np.array([m.actuator_actadr[a] for a in self._motor_ids if m.actuator_actadr[a] >= 0])
         # nothing but the robot and the floor: the IR beams (horizontal, 6 cm up) can only miss
         others = ~self._robot_geom
         others[m.geom("floor").id] = False
         self._ir_blind = not np.any(others)
-        self._floor_cylinders = self._bumper_floor_only(m) if self._ir_blind else None
+        self._floor_cylinders = self._bumper_floor_only(m, root_body) if self._ir_blind else None
         self.reset()
 
     @staticmethod
-    def _bumper_floor_only(m: mujoco.MjModel) -> tuple[tuple[float, float, float, float], ...] | None:
+    def _bumper_floor_only(m: mujoco.MjModel, base: int) -> tuple[tuple[float, float, float, float], ...] | None:
         """What `_bumper_clear` needs when the floor is all the base body can touch: per collidable geom of
         the base (all upright cylinders on its axis, else None) its centre height in the base frame,
         half-height, radius and the height the floor plane reaches with the pair's contact margin [m],
@@ -639,7 +713,6 @@ class Twin:
         flat = np.array_equal(m.geom_quat[floor], [1.0, 0.0, 0.0, 0.0]) and m.geom_bodyid[floor] == 0
         if m.geom_type[floor] != mujoco.mjtGeom.mjGEOM_PLANE or not flat:
             return None
-        base = m.body("base").id
         cylinders = []
         for g in np.flatnonzero((m.geom_bodyid == base) & ((m.geom_contype | m.geom_conaffinity) != 0)):
             upright = np.array_equal(m.geom_quat[g], [1.0, 0.0, 0.0, 0.0]) and not np.any(m.geom_pos[g, :2])
@@ -670,7 +743,14 @@ class Twin:
     def reset(self, pose: Pose2D | tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         """Put the robot at rest at ``pose`` (x, y [m], theta [rad]); odometry restarts there."""
         p = finite_vector("pose", pose.as_array() if isinstance(pose, Pose2D) else pose, 3)
-        mujoco.mj_resetData(self.model, self.data)
+        if self.fleet is None:
+            mujoco.mj_resetData(self.model, self.data)
+        else:  # only this robot's state: the others in the same data keep theirs
+            d = self.data
+            d.qpos[self._own_qpos] = self.model.qpos0[self._own_qpos]
+            d.qvel[self._own_dof] = 0.0
+            d.qacc_warmstart[self._own_dof] = 0.0
+            d.act[self._own_act] = 0.0
         for i, f in enumerate(self._faults):  # at rest, a brake holds at once
             self._brake_start[i] = None
             if f.locked:
@@ -719,6 +799,9 @@ class Twin:
         cmd = finite_vector("wheel_speeds", wheel_speeds, 3)
         lim = self.wheel_speed_limit
         self._target = np.minimum(np.maximum(cmd, -lim), lim)  # np.clip's values, without its wrapper
+        if self.fleet is not None:  # the fleet steps every robot's physics together (`twin.fleet.Fleet.step`)
+            self.fleet.stage(self)
+            return
         q = self.data.qpos
         x0, y0 = q[self._qadr], q[self._qadr + 1]
         if self._brake_start != [None, None, None] or self._driver is not None:
@@ -734,6 +817,29 @@ class Twin:
             if n:
                 self._set_command(self._target)
                 mujoco.mj_step(self.model, self.data, nstep=n)
+        self._after_physics(x0, y0)
+
+    def _busy(self) -> bool:
+        """True while a physics step of this robot needs its own preparation (a ramp or a brake engaging)."""
+        return self._brake_start != [None, None, None] or self._ramping()
+
+    def _before_substep(self) -> None:
+        """This robot's part of one physics step: the set point's ramp and any engaging brake."""
+        if self._ramping():
+            self._ramp_command()
+        elif self.params.wheel_acceleration_limit is None:
+            self._set_command(self._target)
+        for i, t0 in enumerate(self._brake_start):
+            if t0 is not None:
+                frac = min(1.0, (self.time + self.timestep - t0) / LOCK_ENGAGE_TIME)
+                d0 = self._damping0[i]
+                self.model.dof_damping[self._wheel_vadr[i]] = d0 + frac * (LOCK_DAMPING - d0)
+                if frac >= 1.0:
+                    self._brake_start[i] = None
+
+    def _after_physics(self, x0: float, y0: float) -> None:
+        """Bookkeeping after a control period of physics that started with the base at (x0, y0) [m]."""
+        q = self.data.qpos
         if self._world_geoms.size:
             touching = bool(self.world_contacts())
             self.contact_onsets += touching and not self._touching
@@ -776,19 +882,9 @@ class Twin:
     def _step_one_by_one(self) -> None:
         """The physics steps of one control period, one at a time: the set point ramps, engaging brakes'
         damping ramps, and what moves is where the world says before every step."""
-        m, dt = self.model, self.timestep
+        m = self.model
         for _ in range(self.n_substeps):
-            if self._ramping():
-                self._ramp_command()
-            elif self.params.wheel_acceleration_limit is None:
-                self._set_command(self._target)
-            for i, t0 in enumerate(self._brake_start):
-                if t0 is not None:
-                    frac = min(1.0, (self.time + dt - t0) / LOCK_ENGAGE_TIME)
-                    d0 = self._damping0[i]
-                    m.dof_damping[self._wheel_vadr[i]] = d0 + frac * (LOCK_DAMPING - d0)
-                    if frac >= 1.0:
-                        self._brake_start[i] = None
+            self._before_substep()
             if self._driver is not None:
                 self._driver.update(self.data, self.data.time)
             mujoco.mj_step(m, self.data)
@@ -828,7 +924,7 @@ class Twin:
         """World position [m] and rotation matrix of the base and the wheels, for visualisation."""
         out = {}
         for name in ("base", *WHEELS):
-            b = self.data.body(name)
+            b = self.data.body(self._n(name))
             out[name] = (b.xpos.copy(), b.xmat.reshape(3, 3).copy())
         return out
 
@@ -922,7 +1018,9 @@ class Twin:
                 self._ir = ir_nothing_seen(len(self.distance_sensors), IR, self._rng)
             else:
                 self._positions()
-                self._ir = ir_distances(self.model, self.data, self._rng, sites=self.distance_sensors)
+                self._ir = ir_distances(
+                    self.model, self.data, self._rng, sites=self.distance_sensors, body=self._n("base")
+                )
         return self._ir.copy()
 
     def scan(self) -> LaserScan:
@@ -930,7 +1028,7 @@ class Twin:
         from twin.sensors import laser_scan
 
         self._positions()
-        return laser_scan(self.model, self.data, self._rng)
+        return laser_scan(self.model, self.data, self._rng, body=self._n("base"))
 
     def world_contacts(self) -> list[tuple[str, float]]:
         """Contacts of the robot body with the world's geoms now: (geom name, distance [m]); empty

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -217,6 +217,17 @@ class Experiment:
             raise
 
     def _step(self) -> StepRecord:
+        phases = self.phases()
+        try:
+            while True:
+                next(phases)
+        except StopIteration as end:
+            return end.value
+
+    def phases(self) -> Iterator[None]:
+        """One MPC period as a generator that pauses after each PID period's advance of the robot and
+        returns the `StepRecord` (``StopIteration.value``): several experiments on robots of one physics
+        (`twin.experiments.team`) interleave their periods through it. `step` runs it whole."""
         if self.avoidance is not None:
             self.avoidance.before_step(self)
         robot, ts, t_k = self.robot, self.ts, self.t
@@ -258,6 +269,7 @@ class Experiment:
                 self._emit(t, ref, robot.read(self._sample_reads), result if j == 0 else None)
                 self.timing.sampling += time.perf_counter() - t0
             robot.advance(self.pid_period)
+            yield
         self.k += 1
         if self.avoidance is not None:
             self.avoidance.after_step(self)

@@ -1,0 +1,539 @@
+"""Several robots in one experiment: N full control stacks on N Robotinos in one physics.
+
+A team configuration is today's experiment tables plus one ``[[robots]]`` table per robot (``name``,
+``role`` and any of today's tables, merged over the shared ones: its own start pose, reference or goal,
+robot parameters, faults) and an optional ``[scenario]`` table (``kind = "follow" | "rendezvous"`` and its
+settings). Robot i's ``run.seed`` is the shared seed + i unless its table sets one. `build_team` puts the
+robots into one `twin.fleet.Fleet` and builds each one's stack with `twin.experiments.loop.build`
+(estimator, MPC, wheel PID, diagnosis, tolerance, avoidance per robot); `Team.step` runs one MPC period of
+every robot, their PID periods interleaved (`Experiment.phases`), so the physics steps once per PID period
+for all of them.
+
+Scenarios (files under ``twin/assets/scenarios/``, `SCENARIOS`):
+    follow      the leader tracks its reference; the follower keeps ``distance`` behind it along the
+                leader's own path, from the leader's pose as communicated (``rate`` [Hz], ``latency`` [s],
+                the leader's truth plus the configured estimation error), `FollowReference`.
+    rendezvous  every robot drives its planned path to its own goal (transfer pose); the shorter plans
+                wait at their start so that all arrive together (`DelayedReference`).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.errors import ConfigError
+from twin.experiments.config import ExperimentConfig, load_config_world, load_toml, merge
+from twin.schema import set_dotted
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "assets" / "scenarios"
+SCENARIOS = ("follow", "rendezvous")
+"""The packaged scenarios (`scenario_path`)."""
+SCENARIO_KINDS = ("none", *SCENARIOS)
+FOLLOW_SETTLE = 5.0
+"""Seconds after the start that the follow figures leave out [s] (the follower takes up its distance)."""
+END_MARK = "# end of file (twin wrote it whole)\n"
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """The ``[scenario]`` table: ``kind`` and the follow settings (distance [m], rate [Hz], latency [s])."""
+
+    kind: str = "none"
+    distance: float = 0.8
+    rate: float = 10.0
+    latency: float = 0.05
+
+    @classmethod
+    def of(cls, table: Mapping[str, Any]) -> ScenarioConfig:
+        unknown = set(table) - {"kind", "distance", "rate", "latency"}
+        if unknown:
+            raise ConfigError(f"unknown key scenario.{sorted(unknown)[0]} (valid: kind, distance, rate, latency)")
+        kind = table.get("kind", "none")
+        if kind not in SCENARIO_KINDS:
+            raise ConfigError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)}, got {kind!r}")
+        out = cls(kind, *(float(table.get(k, getattr(cls, k))) for k in ("distance", "rate", "latency")))
+        for name, lo, hi in (("distance", 0.3, 10.0), ("rate", 0.1, 1000.0), ("latency", 0.0, 5.0)):
+            v = getattr(out, name)
+            if not lo <= v <= hi:
+                raise ConfigError(f"scenario.{name} must be in [{lo:g}, {hi:g}], got {v!r}")
+        return out
+
+
+@dataclass(frozen=True)
+class TeamMember:
+    """One robot of a team: its name, role and whole experiment configuration."""
+
+    name: str
+    role: str
+    config: ExperimentConfig
+
+
+@dataclass(frozen=True)
+class TeamConfig:
+    """A validated team configuration (see the module docstring); ``data`` reruns it (`to_toml`)."""
+
+    members: tuple[TeamMember, ...]
+    scenario: ScenarioConfig
+    data: dict[str, Any] = field(repr=False)
+
+    def to_toml(self) -> str:
+        """TOML text that `load_team` reads back into the same team, ending with the end-of-file mark."""
+        import tomli_w
+
+        return tomli_w.dumps(self.data) + END_MARK
+
+
+def is_team(data: Mapping[str, Any]) -> bool:
+    """True when configuration data describes several robots (a ``robots`` or ``scenario`` table)."""
+    return "robots" in data or "scenario" in data
+
+
+def scenario_path(name: str) -> Path:
+    """The file of the packaged scenario ``name``."""
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario {name!r}; scenarios: {', '.join(SCENARIOS)}")
+    return SCENARIO_DIR / f"{name}.toml"
+
+
+def team_config(data: Mapping[str, Any], overrides: Mapping[str, Any] | None = None) -> TeamConfig:
+    """``data`` (a team TOML's tables) with dotted ``overrides`` on every robot, validated."""
+    data = copy.deepcopy(dict(data))
+    robots = data.pop("robots", None)
+    scenario = ScenarioConfig.of(data.pop("scenario", {}) or {})
+    if not isinstance(robots, list) or not 1 <= len(robots) <= 16:
+        raise ConfigError("a team configuration needs 1 to 16 [[robots]] tables")
+    for key, value in (overrides or {}).items():
+        if value is not None:
+            set_dotted(data, key, value)
+    ExperimentConfig.from_dict(data)  # the shared tables on their own: errors name their keys
+    members = []
+    for i, r in enumerate(robots):
+        if not isinstance(r, Mapping) or not isinstance(r.get("name"), str):
+            raise ConfigError(f"robots[{i}] must be a table with a name")
+        own = {k: v for k, v in r.items() if k not in ("name", "role")}
+        merged = merge(data, own)
+        if "seed" not in own.get("run", {}):
+            merged.setdefault("run", {})["seed"] = int(merged.get("run", {}).get("seed", 0)) + i
+        for key, value in (overrides or {}).items():  # the command line wins over a robot's table
+            if value is not None and key != "run.seed":
+                set_dotted(merged, key, value)
+        try:
+            cfg = ExperimentConfig.from_dict(merged)
+        except ConfigError as e:
+            raise ConfigError(f"robots[{i}] ({r['name']}): {e}") from None
+        members.append(TeamMember(r["name"], str(r.get("role", "")), cfg))
+    first = members[0].config
+    for m in members[1:]:
+        if (m.config.controller.ts, m.config.pid_period) != (first.controller.ts, first.pid_period):
+            raise ConfigError(f"robot {m.name!r}: every robot of a team runs the same controller.ts and pid.period")
+        if m.config.world != first.world:
+            raise ConfigError(f"robot {m.name!r}: the robots of a team share one world")
+        if m.config.robot.plant != "twin":
+            raise ConfigError(f"robot {m.name!r}: a team runs on the twin plant (robot.plant = 'twin')")
+    if scenario.kind == "follow":
+        roles = [m.role for m in members]
+        if sorted(roles) != ["follower", "leader"]:
+            raise ConfigError(f"scenario follow needs one robot with role 'leader' and one 'follower', got {roles}")
+    out = dict(data, robots=robots)
+    if scenario.kind != "none" or "scenario" in data:
+        out["scenario"] = {k: getattr(scenario, k) for k in ("kind", "distance", "rate", "latency")}
+    return TeamConfig(tuple(members), scenario, out)
+
+
+def load_team(path: str | Path, overrides: Mapping[str, Any] | None = None) -> TeamConfig:
+    """The team configuration in the TOML file ``path``."""
+    try:
+        return team_config(load_toml(path), overrides)
+    except ConfigError as e:
+        raise ConfigError(f"{Path(path).name}: {e}") from None
+
+
+# ----------------------------------------------------------------------------------------- references
+class DelayedReference:
+    """``inner`` held at its start for ``delay`` [s], then played as it is."""
+
+    def __init__(self, inner: Any, delay: float) -> None:
+        self.inner, self.delay = inner, float(delay)
+        self.duration = float(inner.duration) + self.delay
+        self.initial_pose = inner.initial_pose
+        self.goal = getattr(inner, "goal", None)
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        return self.inner.sample(np.maximum(np.asarray(t, dtype=float) - self.delay, 0.0))
+
+
+class FollowReference:
+    """The point ``distance`` [m] behind the leader along the leader's own path (see `follow`).
+
+    The leader's poses arrive as messages (`on_sample` of an observer on the leader's experiment: its
+    truth plus the estimation error, every 1 / ``rate`` s, ``latency`` s late); the trail starts with the
+    straight segment from the follower's start to the leader's. A query beyond what has arrived
+    extrapolates along the trail's end at the leader's last speed.
+    """
+
+    reads = frozenset({"truth"})
+
+    def __init__(self, start: np.ndarray, leader_start: np.ndarray, duration: float, s: ScenarioConfig,
+                 noise: Any) -> None:
+        self.distance, self.period, self.latency = s.distance, 1.0 / s.rate, s.latency
+        self.duration = float(duration)
+        self.initial_pose = np.asarray(start, dtype=float)
+        self._noise = noise
+        self._pending: list[tuple[float, np.ndarray]] = []
+        self._pts = [self.initial_pose.copy(), np.asarray(leader_start, dtype=float).copy()]
+        self._s = [0.0, float(np.hypot(*(self._pts[1][:2] - self._pts[0][:2])))]
+        self._t_last = 0.0
+        self._speed = 0.0
+        self._next_send = 0.0
+        self._now = 0.0
+
+    # the leader's side: observer of its experiment
+    def on_sample(self, sample: Any) -> None:
+        t = sample.t
+        self._now = t
+        if t + 1e-9 >= self._next_send and sample.readings.truth is not None:
+            pose = self._noise.estimate(sample.readings.truth.as_array(), np.zeros(3)).pose
+            self._pending.append((t, pose))
+            self._next_send += self.period
+        while self._pending and self._pending[0][0] + self.latency <= t + 1e-9:
+            self._arrive(*self._pending.pop(0))
+
+    def on_step(self, record: Any) -> None:
+        pass
+
+    def on_finish(self, experiment: Any) -> None:
+        pass
+
+    def _arrive(self, t: float, pose: np.ndarray) -> None:
+        step = float(np.hypot(*(pose[:2] - self._pts[-1][:2])))
+        if t > self._t_last:
+            self._speed = step / (t - self._t_last) if self._t_last > 0 else 0.0
+        self._pts.append(pose)
+        self._s.append(self._s[-1] + step)
+        self._t_last = t
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        pts, s = np.array(self._pts), np.array(self._s)
+        target = s[-1] + self._speed * (t - self._t_last) - self.distance
+        target = np.maximum(target, 0.0)
+        out = np.empty((len(t), 3))
+        out[:, 0] = np.interp(target, s, pts[:, 0])
+        out[:, 1] = np.interp(target, s, pts[:, 1])
+        out[:, 2] = np.interp(target, s, np.unwrap(pts[:, 2]))
+        beyond = target > s[-1]
+        if beyond.any():  # along the leader's last heading
+            th = pts[-1, 2]
+            d = target[beyond] - s[-1]
+            out[beyond, 0] += d * math.cos(th)
+            out[beyond, 1] += d * math.sin(th)
+        return out
+
+
+# ------------------------------------------------------------------------------------------ the team
+class Trace:
+    """Observer of one robot: truth and reference at every sample (for the team's summary)."""
+
+    reads = frozenset({"truth"})
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.truth: list[np.ndarray] = []
+        self.ref: list[np.ndarray] = []
+        self.mpc_t: list[float] = []
+
+    def on_sample(self, s: Any) -> None:
+        if s.readings.truth is None:
+            return
+        self.t.append(s.t)
+        self.truth.append(s.readings.truth.as_array())
+        self.ref.append(np.asarray(s.reference, dtype=float))
+
+    def on_step(self, record: Any) -> None:
+        self.mpc_t.append(record.t)
+
+    def on_finish(self, experiment: Any) -> None:
+        pass
+
+
+@dataclass
+class Team:
+    """N experiments on the N robots of one `twin.fleet.Fleet`, stepped together."""
+
+    config: TeamConfig
+    fleet: Any
+    experiments: list[Any]
+    traces: list[Trace]
+    world: Any = None
+    follow: FollowReference | None = None
+    min_centre_distance: float = math.inf
+    robot_contact_onsets: int = 0
+    wall: float = 0.0
+    _touching: bool = False
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.config.members)
+
+    @property
+    def done(self) -> bool:
+        return all(e.done for e in self.experiments)
+
+    def step(self) -> None:
+        """One MPC period of every robot (a finished robot holds still: its PID keeps it at rest)."""
+        gens: list[Iterator[None] | None] = []
+        for e in self.experiments:
+            gens.append(None if e.done else e.phases())
+        n_pid = self.experiments[0].n_pid
+        try:
+            for _ in range(n_pid):
+                for e, g in zip(self.experiments, gens, strict=True):
+                    if g is None:
+                        e.robot.stop()
+                        e.robot.advance(e.pid_period)
+                    else:
+                        next(g)
+                self._watch()
+            for g in gens:
+                if g is not None:
+                    try:
+                        next(g)
+                    except StopIteration:
+                        pass
+                    else:  # pragma: no cover - phases yield exactly n_pid times
+                        raise RuntimeError("an experiment's step ran longer than its PID periods")
+        except BaseException:
+            for e in self.experiments:
+                e.robot.stop()
+            raise
+
+    def _watch(self) -> None:
+        sep = self.fleet.separations()
+        if sep.size:
+            self.min_centre_distance = min(self.min_centre_distance, float(sep.min()))
+        touching = self.fleet.robot_contacts() > 0
+        self.robot_contact_onsets += touching and not self._touching
+        self._touching = touching
+
+    def run(self, progress: Any = None) -> Team:
+        wall0 = time.perf_counter()
+        while not self.done:
+            self.step()
+            if progress is not None:
+                progress(self.experiments[0].ts)
+        for e in self.experiments:
+            e.finish()
+        self.wall += time.perf_counter() - wall0
+        return self
+
+    # ------------------------------------------------------------------------------------- summary
+    def summary(self) -> dict[str, Any]:
+        """Per robot figures, the closest approach, the collisions and the scenario's figures."""
+        robots = []
+        world_collisions = 0
+        for m, e, tr in zip(self.config.members, self.experiments, self.traces, strict=True):
+            truth, ref, t = np.array(tr.truth), np.array(tr.ref), np.array(tr.t)
+            at_mpc = np.isin(np.round(t, 9), np.round(np.array(tr.mpc_t + [e.t]), 9))
+            err = truth[at_mpc] - ref[at_mpc]
+            err[:, 2] = (err[:, 2] + math.pi) % (2 * math.pi) - math.pi
+            mse = {k: float(np.mean(err[:, i] ** 2)) for i, k in enumerate(("x", "y", "theta"))}
+            entry: dict[str, Any] = {
+                "name": m.name,
+                "role": m.role,
+                "mse": mse,
+                "final_pose": truth[-1].tolist(),
+                "stopped": e.stopped,
+                "distance_travelled": float(e.robot.plant.distance_travelled()),
+            }
+            if e.monitor is not None:
+                goal = m.config.reference.goal
+                rep = e.monitor.report(None if goal is None else np.array(goal))
+                entry.update({k: rep[k] for k in ("reached_goal", "time_to_goal", "goal_error") if k in rep})
+                world_collisions += int(rep.get("collisions", 0))
+            if e.injector is not None or e.diagnosis is not None:
+                entry["faults_detected"] = [] if e.diagnosis is None else [
+                    {"kind": d.kind, "wheel": d.wheel, "t": d.t} for d in getattr(e.diagnosis, "detections", [])
+                ]
+            robots.append(entry)
+        radius = max(m.config.robot.params().bumper_radius for m in self.config.members)
+        out: dict[str, Any] = {
+            "robots": robots,
+            "min_centre_distance": self.min_centre_distance,
+            "min_separation": self.min_centre_distance - 2 * radius,
+            "collisions": self.robot_contact_onsets + world_collisions,
+            "robot_collisions": self.robot_contact_onsets,
+            "duration": float(self.experiments[0].t),
+            "timing": {"wall_s": self.wall, "physics_s": self.fleet.physics_time},
+        }
+        kind = self.config.scenario.kind
+        if kind == "follow":
+            out["follow"] = self._follow_figures()
+        elif kind == "rendezvous":
+            out["rendezvous"] = self._rendezvous_figures(robots)
+        return out
+
+    def _follow_figures(self) -> dict[str, float]:
+        roles = [m.role for m in self.config.members]
+        lead, fol = self.traces[roles.index("leader")], self.traces[roles.index("follower")]
+        pl, pf, t = np.array(lead.truth), np.array(fol.truth), np.array(lead.t)
+        n = min(len(pl), len(pf))
+        pl, pf, t = pl[:n], pf[:n], t[:n]
+        # the ideal follower: on the leader's true path (from the follower's start), distance behind it
+        trail = np.vstack([pf[:1, :2], pl[:, :2]])
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(trail, axis=0).T))])
+        d = self.config.scenario.distance
+        target = np.maximum(s[1:] - d, 0.0)
+        ideal = np.column_stack([np.interp(target, s, trail[:, 0]), np.interp(target, s, trail[:, 1])])
+        e = np.hypot(*(pf[:, :2] - ideal).T)[t >= FOLLOW_SETTLE]
+        return {"distance_error_rms": float(np.sqrt(np.mean(e**2))), "distance_error_max": float(e.max())}
+
+    def _rendezvous_figures(self, robots: list[dict[str, Any]]) -> dict[str, Any]:
+        pos, head, arrive = [], [], []
+        for m, tr in zip(self.config.members, self.traces, strict=True):
+            goal = np.array(m.config.reference.goal)
+            truth, t = np.array(tr.truth), np.array(tr.t)
+            last = truth[t >= t[-1] - 2.0]  # the mean of the last 2 s, as a planned run's goal is judged
+            pos.append(float(np.hypot(*(last[:, :2].mean(axis=0) - goal[:2]))))
+            dth = (last[:, 2] - goal[2] + math.pi) % (2 * math.pi) - math.pi
+            head.append(float(abs(dth.mean())))
+        for r in robots:
+            arrive.append(r.get("time_to_goal"))
+        gap = (max(arrive) - min(arrive)) if all(a is not None for a in arrive) else None
+        return {"position_error": pos, "heading_error": head, "arrival_gap": gap, "arrival": arrive}
+
+
+def _start(cfg: ExperimentConfig, world: Any) -> np.ndarray:
+    from twin.experiments.loop import make_reference, start_pose
+
+    return start_pose(cfg, make_reference(cfg, world))
+
+
+def build_team(config: TeamConfig) -> Team:
+    """The fleet and every robot's stack, ready to step (see the module docstring)."""
+    from twin.control.pid import PIDGains, WheelPID
+    from twin.estimation import StateEstimator
+    from twin.experiments.loop import build, make_reference
+    from twin.fleet import Fleet, Member
+    from twin.plants import TwinRobot
+
+    members = config.members
+    first = members[0].config
+    world = load_config_world(first.world)
+    if world is not None:
+        world.validate()
+    fleet = Fleet(
+        [Member(m.name, m.config.robot.params()) for m in members],
+        control_period=first.pid_period,
+        world=world,
+        sensor_seed=first.run.seed,
+        floor_friction=first.robot.floor,
+    )
+    refs: list[Any] = [None] * len(members)
+    follow = None
+    if config.scenario.kind == "rendezvous":
+        plans = [make_reference(m.config, world) for m in members]
+        longest = max(float(p.duration) for p in plans)
+        refs = [DelayedReference(p, longest - float(p.duration)) for p in plans]
+    elif config.scenario.kind == "follow":
+        roles = [m.role for m in members]
+        li, fi = roles.index("leader"), roles.index("follower")
+        lead_cfg, fol_cfg = members[li].config, members[fi].config
+        lead_ref = make_reference(lead_cfg, world)
+        lead_start = _start(lead_cfg, world)
+        if fol_cfg.reference.x0 is None:
+            raise ConfigError("scenario follow: the follower needs its start (robots.reference.x0)")
+        duration = lead_cfg.run.duration if lead_cfg.run.duration is not None else float(lead_ref.duration)
+        est = lead_cfg.estimator
+        noise = StateEstimator("truth", scale=est.noise, distribution=est.distribution, seed=fol_cfg.run.seed + 1000)
+        follow = FollowReference(np.array(fol_cfg.reference.x0), lead_start, duration, config.scenario, noise)
+        refs[li], refs[fi] = lead_ref, follow
+    experiments, traces = [], []
+    starts = []
+    for i, m in enumerate(members):
+        c = m.config
+        robot = TwinRobot(fleet[i], WheelPID(c.pid_period, PIDGains(kp=c.pid.kp, ki=c.pid.ki),
+                                            limit=fleet[i].wheel_speed_limit))
+        exp = build(c, robot=robot, reference=refs[i], world=world)
+        trace = Trace()
+        exp.add_observer(trace)
+        experiments.append(exp)
+        traces.append(trace)
+        starts.append(exp.x0)
+    if follow is not None:
+        experiments[[m.role for m in members].index("leader")].add_observer(follow)
+    radius = max(m.config.robot.params().bumper_radius for m in members)
+    for i in range(len(starts)):
+        for j in range(i):
+            d = float(np.hypot(*(starts[i][:2] - starts[j][:2])))
+            if d < 2 * radius:
+                raise ConfigError(
+                    f"robots {members[j].name!r} and {members[i].name!r} start {d:.3f} m apart, closer than two "
+                    f"robot radii ({2 * radius:.3f} m)"
+                )
+    lengths = {e.n_steps for e in experiments}
+    if len(lengths) > 1:  # one run length for all: the longest
+        n = max(lengths)
+        for e in experiments:
+            e.n_steps = n
+    return Team(config, fleet, experiments, traces, world=world, follow=follow)
+
+
+def run_team(config: TeamConfig, out: str | Path | None = None) -> tuple[Team, dict[str, Any]]:
+    """Build and run ``config``; with ``out``, write ``config.toml`` and ``summary.json`` there."""
+    import json
+
+    team = build_team(config).run()
+    summary = team.summary()
+    if out is not None:
+        from twin.serialize import jsonable
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.toml").write_text(config.to_toml())
+        (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2) + "\n")
+    return team, summary
+
+
+def team_lines(summary: Mapping[str, Any], config: TeamConfig) -> list[str]:
+    """The team's summary as text lines."""
+    s = summary
+    lines = [
+        f"twin run: {len(s['robots'])} robots, scenario {config.scenario.kind}, {s['duration']:.1f} s simulated",
+    ]
+    for r in s["robots"]:
+        m = r["mse"]
+        goal = ""
+        if "reached_goal" in r:
+            goal = f", goal {'reached' if r['reached_goal'] else 'NOT reached'}"
+            if r.get("time_to_goal") is not None:
+                goal += f" at {r['time_to_goal']:.2f} s"
+        lines.append(
+            f"  {r['name']:<10} {r['role']:<10} MSE x {m['x']:.3e} y {m['y']:.3e} θ {m['theta']:.3e}{goal}"
+            + (f"; STOPPED: {r['stopped']}" if r["stopped"] else "")
+        )
+    lines.append(
+        f"  closest approach {s['min_centre_distance']:.3f} m between centres "
+        f"({s['min_separation']:.3f} m between bodies), {s['collisions']} collisions"
+    )
+    if "follow" in s:
+        f = s["follow"]
+        lines.append(
+            f"  follow: distance error RMS {f['distance_error_rms'] * 100:.2f} cm, "
+            f"max {f['distance_error_max'] * 100:.2f} cm after the first {FOLLOW_SETTLE:g} s"
+        )
+    if "rendezvous" in s:
+        r = s["rendezvous"]
+        gap = "n/a" if r["arrival_gap"] is None else f"{r['arrival_gap']:.2f} s"
+        pos = ", ".join(f"{p * 100:.1f} cm" for p in r["position_error"])
+        head = ", ".join(f"{math.degrees(h):.2f}°" for h in r["heading_error"])
+        lines.append(f"  rendezvous: position error {pos}; heading error {head}; arrival gap {gap}")
+    lines.append(f"  wall {s['timing']['wall_s']:.2f} s (physics {s['timing']['physics_s']:.2f} s)")
+    return lines
