@@ -9,7 +9,8 @@ is the same class with the empty prefix and the model of its own (today's names,
 A handle's `Twin.step` stages its wheel set points; when every robot has staged, the fleet steps the
 physics for one control period (`Fleet.step`), so N robots driven side by side (each through its own
 wheel PID, `twin.plants.TwinRobot`) advance together. Robots collide with each other's chassis and bumper
-and see each other's real bodies (rollers and all) in their IR beams and laser.
+and see each other's real bodies (rollers and all) in their IR beams (the laser on the top plate,
+0.31 m up, looks over another Robotino's 0.29 m).
 """
 
 from __future__ import annotations

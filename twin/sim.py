@@ -691,11 +691,13 @@ class Twin:
         self._robot_geom = m.body_rootid[m.geom_bodyid] == root_body
         if fleet is not None:  # this robot's state within the data the fleet's robots share
             own_joints = np.flatnonzero(m.body_rootid[m.jnt_bodyid] == root_body)
+            adr = m.jnt_qposadr
             self._own_qpos = np.concatenate(
-                [np.arange(m.jnt_qposadr[j], m.jnt_qposadr[j] + _QPOS_SIZE[m.jnt_type[j]]) for j in own_joints]
+                [np.arange(adr[j], adr[j] + _QPOS_SIZE[m.jnt_type[j]]) for j in own_joints]
             )
             self._own_dof = np.flatnonzero(m.body_rootid[m.dof_bodyid] == root_body)
-            self._own_act = np.array([m.actuator_actadr[a] for a in self._motor_ids if m.actuator_actadr[a] >= 0])
+            act = m.actuator_actadr[self._motor_ids]
+            self._own_act = act[act >= 0]
         # nothing but the robot and the floor: the IR beams (horizontal, 6 cm up) can only miss
         others = ~self._robot_geom
         others[m.geom("floor").id] = False
@@ -704,7 +706,9 @@ class Twin:
         self.reset()
 
     @staticmethod
-    def _bumper_floor_only(m: mujoco.MjModel, base: int) -> tuple[tuple[float, float, float, float], ...] | None:
+    def _bumper_floor_only(
+        m: mujoco.MjModel, base: int
+    ) -> tuple[tuple[float, float, float, float], ...] | None:
         """What `_bumper_clear` needs when the floor is all the base body can touch: per collidable geom of
         the base (all upright cylinders on its axis, else None) its centre height in the base frame,
         half-height, radius and the height the floor plane reaches with the pair's contact margin [m],

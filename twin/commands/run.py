@@ -90,6 +90,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--config", type=Path, metavar="FILE.toml", help="experiment configuration file (TOML)")
     p.add_argument(
+        "--scenario",
+        nargs="?",
+        const="",
+        metavar="NAME",
+        help="several robots in one world: follow, rendezvous (twin/assets/scenarios/); "
+        "without a name: list them",
+    )
+    p.add_argument(
         "--profile",
         metavar="NAME|FILE",
         help="robot profile under --config (a named one such as 'lab', or a TOML file from twin calibrate)",
@@ -329,6 +337,9 @@ def run(args: argparse.Namespace) -> Summary:
         rows = describe(exp_config.ExperimentConfig)
         data = {"keys": [{"key": k, "default": d, "unit_range": u, "doc": doc} for k, d, u, doc in rows]}
         return Summary(exp_config.reference_text(), data)
+    team = _team_config(args)
+    if team is not None:
+        return team if isinstance(team, Summary) else _run_team(args, team)
     if args.profile is not None:
         from twin.calibration.profiles import resolve_with_profile
 
@@ -410,3 +421,43 @@ def run(args: argparse.Namespace) -> Summary:
     data["outputs"] = files
     data["record_note"] = record_note
     return Summary("\n".join(lines), data, exit_code=1 if result.stopped else 0)
+
+
+def _team_config(args: argparse.Namespace) -> Any:
+    """The team configuration of ``--scenario`` or of a ``--config`` file with ``[[robots]]``, the
+    scenario list for ``--scenario`` without a name, else None (one robot, as before)."""
+    from twin.experiments import team
+
+    if args.scenario == "":
+        lines = ["twin run --scenario NAME: several robots in one world"]
+        lines += [f"  {n:<11} {team.scenario_path(n)}" for n in team.SCENARIOS]
+        paths = {n: str(team.scenario_path(n)) for n in team.SCENARIOS}
+        return Summary("\n".join(lines), {"scenarios": paths})
+    if args.scenario is not None:
+        if args.config is not None:
+            raise ConfigError("--scenario and --config both name a configuration; give one")
+        path = team.scenario_path(args.scenario)
+    elif args.config is not None and team.is_team(exp_config.load_toml(args.config)):
+        path = args.config
+    else:
+        return None
+    if args.profile is not None:
+        raise ConfigError("--profile applies to one robot; give each robot's [robots.robot] table instead")
+    return team.load_team(path, overrides(args))
+
+
+def _run_team(args: argparse.Namespace, cfg: Any) -> Summary:
+    from twin.experiments.team import run_team, team_lines
+
+    out = args.out if args.out is not None else _default_out()
+    new_dirs = missing_dirs(out)
+    out = output_dir("--out", out, force=args.force)
+    try:
+        _, s = run_team(cfg, out)
+    except ConfigError:
+        remove_if_empty(new_dirs)
+        raise
+    lines = [*team_lines(s, cfg), f"  run folder: {out} (config.toml, summary.json)"]
+    data = dict(s, run_dir=str(out))
+    stopped = any(r["stopped"] for r in s["robots"])
+    return Summary("\n".join(lines), data, exit_code=1 if stopped and cfg.scenario.kind != "handover" else 0)

@@ -3,7 +3,8 @@
 A team configuration is today's experiment tables plus one ``[[robots]]`` table per robot (``name``,
 ``role`` and any of today's tables, merged over the shared ones: its own start pose, reference or goal,
 robot parameters, faults) and an optional ``[scenario]`` table (``kind = "follow" | "rendezvous"`` and its
-settings). Robot i's ``run.seed`` is the shared seed + i unless its table sets one. `build_team` puts the
+settings; role ``parked``: the robot stands at its start). Robot i's ``run.seed`` is the shared seed + i
+unless its table sets one. `build_team` puts the
 robots into one `twin.fleet.Fleet` and builds each one's stack with `twin.experiments.loop.build`
 (estimator, MPC, wheel PID, diagnosis, tolerance, avoidance per robot); `Team.step` runs one MPC period of
 every robot, their PID periods interleaved (`Experiment.phases`), so the physics steps once per PID period
@@ -40,6 +41,8 @@ SCENARIO_KINDS = ("none", *SCENARIOS)
 FOLLOW_SETTLE = 5.0
 """Seconds after the start that the follow figures leave out [s] (the follower takes up its distance)."""
 END_MARK = "# end of file (twin wrote it whole)\n"
+PARKED = "parked"
+"""The role of a robot that stands still at its start for the whole run (its wheel PID holds it)."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +58,9 @@ class ScenarioConfig:
     def of(cls, table: Mapping[str, Any]) -> ScenarioConfig:
         unknown = set(table) - {"kind", "distance", "rate", "latency"}
         if unknown:
-            raise ConfigError(f"unknown key scenario.{sorted(unknown)[0]} (valid: kind, distance, rate, latency)")
+            raise ConfigError(
+                f"unknown key scenario.{sorted(unknown)[0]} (valid: kind, distance, rate, latency)"
+            )
         kind = table.get("kind", "none")
         if kind not in SCENARIO_KINDS:
             raise ConfigError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)}, got {kind!r}")
@@ -133,7 +138,9 @@ def team_config(data: Mapping[str, Any], overrides: Mapping[str, Any] | None = N
     first = members[0].config
     for m in members[1:]:
         if (m.config.controller.ts, m.config.pid_period) != (first.controller.ts, first.pid_period):
-            raise ConfigError(f"robot {m.name!r}: every robot of a team runs the same controller.ts and pid.period")
+            raise ConfigError(
+                f"robot {m.name!r}: every robot of a team runs the same controller.ts and pid.period"
+            )
         if m.config.world != first.world:
             raise ConfigError(f"robot {m.name!r}: the robots of a team share one world")
         if m.config.robot.plant != "twin":
@@ -141,7 +148,9 @@ def team_config(data: Mapping[str, Any], overrides: Mapping[str, Any] | None = N
     if scenario.kind == "follow":
         roles = [m.role for m in members]
         if sorted(roles) != ["follower", "leader"]:
-            raise ConfigError(f"scenario follow needs one robot with role 'leader' and one 'follower', got {roles}")
+            raise ConfigError(
+                f"scenario follow needs one robot with role 'leader' and one 'follower', got {roles}"
+            )
     out = dict(data, robots=robots)
     if scenario.kind != "none" or "scenario" in data:
         out["scenario"] = {k: getattr(scenario, k) for k in ("kind", "distance", "rate", "latency")}
@@ -181,8 +190,9 @@ class FollowReference:
 
     reads = frozenset({"truth"})
 
-    def __init__(self, start: np.ndarray, leader_start: np.ndarray, duration: float, s: ScenarioConfig,
-                 noise: Any) -> None:
+    def __init__(
+        self, start: np.ndarray, leader_start: np.ndarray, duration: float, s: ScenarioConfig, noise: Any
+    ) -> None:
         self.distance, self.period, self.latency = s.distance, 1.0 / s.rate, s.latency
         self.duration = float(duration)
         self.initial_pose = np.asarray(start, dtype=float)
@@ -341,10 +351,14 @@ class Team:
         world_collisions = 0
         for m, e, tr in zip(self.config.members, self.experiments, self.traces, strict=True):
             truth, ref, t = np.array(tr.truth), np.array(tr.ref), np.array(tr.t)
-            at_mpc = np.isin(np.round(t, 9), np.round(np.array(tr.mpc_t + [e.t]), 9))
+            at_mpc = np.isin(np.round(t, 9), np.round(np.array([*tr.mpc_t, e.t]), 9))
             err = truth[at_mpc] - ref[at_mpc]
             err[:, 2] = (err[:, 2] + math.pi) % (2 * math.pi) - math.pi
-            mse = {k: float(np.mean(err[:, i] ** 2)) for i, k in enumerate(("x", "y", "theta"))}
+            mse = (
+                {k: float(np.mean(err[:, i] ** 2)) for i, k in enumerate(("x", "y", "theta"))}
+                if tr.mpc_t
+                else None
+            )
             entry: dict[str, Any] = {
                 "name": m.name,
                 "role": m.role,
@@ -359,9 +373,14 @@ class Team:
                 entry.update({k: rep[k] for k in ("reached_goal", "time_to_goal", "goal_error") if k in rep})
                 world_collisions += int(rep.get("collisions", 0))
             if e.injector is not None or e.diagnosis is not None:
-                entry["faults_detected"] = [] if e.diagnosis is None else [
-                    {"kind": d.kind, "wheel": d.wheel, "t": d.t} for d in getattr(e.diagnosis, "detections", [])
-                ]
+                entry["faults_detected"] = (
+                    []
+                    if e.diagnosis is None
+                    else [
+                        {"kind": d.kind, "wheel": d.wheel, "t": d.t}
+                        for d in getattr(e.diagnosis, "detections", [])
+                    ]
+                )
             robots.append(entry)
         radius = max(m.config.robot.params().bumper_radius for m in self.config.members)
         out: dict[str, Any] = {
@@ -452,15 +471,19 @@ def build_team(config: TeamConfig) -> Team:
             raise ConfigError("scenario follow: the follower needs its start (robots.reference.x0)")
         duration = lead_cfg.run.duration if lead_cfg.run.duration is not None else float(lead_ref.duration)
         est = lead_cfg.estimator
-        noise = StateEstimator("truth", scale=est.noise, distribution=est.distribution, seed=fol_cfg.run.seed + 1000)
+        noise = StateEstimator(
+            "truth", scale=est.noise, distribution=est.distribution, seed=fol_cfg.run.seed + 1000
+        )
         follow = FollowReference(np.array(fol_cfg.reference.x0), lead_start, duration, config.scenario, noise)
         refs[li], refs[fi] = lead_ref, follow
     experiments, traces = [], []
     starts = []
     for i, m in enumerate(members):
         c = m.config
-        robot = TwinRobot(fleet[i], WheelPID(c.pid_period, PIDGains(kp=c.pid.kp, ki=c.pid.ki),
-                                            limit=fleet[i].wheel_speed_limit))
+        robot = TwinRobot(
+            fleet[i],
+            WheelPID(c.pid_period, PIDGains(kp=c.pid.kp, ki=c.pid.ki), limit=fleet[i].wheel_speed_limit),
+        )
         exp = build(c, robot=robot, reference=refs[i], world=world)
         trace = Trace()
         exp.add_observer(trace)
@@ -475,14 +498,12 @@ def build_team(config: TeamConfig) -> Team:
             d = float(np.hypot(*(starts[i][:2] - starts[j][:2])))
             if d < 2 * radius:
                 raise ConfigError(
-                    f"robots {members[j].name!r} and {members[i].name!r} start {d:.3f} m apart, closer than two "
-                    f"robot radii ({2 * radius:.3f} m)"
+                    f"robots {members[j].name!r} and {members[i].name!r} start {d:.3f} m apart, closer "
+                    f"than two robot radii ({2 * radius:.3f} m)"
                 )
-    lengths = {e.n_steps for e in experiments}
-    if len(lengths) > 1:  # one run length for all: the longest
-        n = max(lengths)
-        for e in experiments:
-            e.n_steps = n
+    n = max(e.n_steps for e in experiments)  # one run length for all: the longest
+    for m, e in zip(members, experiments, strict=True):
+        e.n_steps = 0 if m.role == PARKED else n
     return Team(config, fleet, experiments, traces, world=world, follow=follow)
 
 
@@ -506,10 +527,11 @@ def team_lines(summary: Mapping[str, Any], config: TeamConfig) -> list[str]:
     """The team's summary as text lines."""
     s = summary
     lines = [
-        f"twin run: {len(s['robots'])} robots, scenario {config.scenario.kind}, {s['duration']:.1f} s simulated",
+        f"twin run: {len(s['robots'])} robots, scenario {config.scenario.kind}, "
+        f"{s['duration']:.1f} s simulated",
     ]
     for r in s["robots"]:
-        m = r["mse"]
+        m = r["mse"] or {"x": math.nan, "y": math.nan, "theta": math.nan}
         goal = ""
         if "reached_goal" in r:
             goal = f", goal {'reached' if r['reached_goal'] else 'NOT reached'}"
