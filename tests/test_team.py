@@ -140,3 +140,21 @@ def test_scenario_cli_lists_and_errors(capsys):
     assert "follow" in out and "rendezvous" in out
     assert main(["run", "--scenario", "nope"]) == 2
     assert "unknown scenario 'nope'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fault", [None, "locked:3@8"])
+def test_handover_to_the_standby_robot(fault):
+    # the scenario's locked wheel 2 at 12 s, and wheel 3 at 8 s (the command line's --fault replaces it)
+    over = (
+        {}
+        if fault is None
+        else {"faults": [__import__("twin.faults.kinds", fromlist=["x"]).parse_fault(fault)]}
+    )
+    cfg = load_team(scenario_path("handover"), over)
+    _, s = run_team(cfg)
+    h = s["handover"]
+    assert h["t_fault"] == (12.0 if fault is None else 8.0)
+    assert h["t_stopped"] is not None and h["t_stopped"] - h["t_fault"] <= 1.0, h
+    assert h["by"] == "standby" and h["reached_goal"] and s["collisions"] == 0
+    assert s["robots"][1]["goal_error"] < 0.05
+    assert cfg.members[1].config.faults == ()  # the command line's fault goes to the worker alone

@@ -14,6 +14,11 @@ Scenarios (files under ``twin/assets/scenarios/``, `SCENARIOS`):
     follow      the leader tracks its reference; the follower keeps ``distance`` behind it along the
                 leader's own path, from the leader's pose as communicated (``rate`` [Hz], ``latency`` [s],
                 the leader's truth plus the configured estimation error), `FollowReference`.
+    handover    the ``worker`` drives its planned task; a fault its tolerance judges critical
+                (``tolerance.critical_wheels``) brings it to a controlled stop, and the ``standby`` robot,
+                waiting at its start, plans from there to the worker's goal around the stopped worker (a
+                disc of its body radius on the map, `twin.planning.planner.plan`'s ``extra``) and finishes.
+                A command line's ``faults`` replace the worker's only.
     rendezvous  every robot drives its planned path to its own goal (transfer pose); the shorter plans
                 wait at their start so that all arrive together (`DelayedReference`).
 """
@@ -35,13 +40,16 @@ from twin.experiments.config import ExperimentConfig, load_config_world, load_to
 from twin.schema import set_dotted
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "assets" / "scenarios"
-SCENARIOS = ("follow", "rendezvous")
+SCENARIOS = ("follow", "handover", "rendezvous")
 """The packaged scenarios (`scenario_path`)."""
 SCENARIO_KINDS = ("none", *SCENARIOS)
 FOLLOW_SETTLE = 5.0
 """Seconds after the start that the follow figures leave out [s] (the follower takes up its distance)."""
 END_MARK = "# end of file (twin wrote it whole)\n"
 PARKED = "parked"
+WORKER, STANDBY = "worker", "standby"
+STILL_SPEED = 0.01
+"""Speed [m/s] below which a robot counts as stopped (the handover figures)."""
 """The role of a robot that stands still at its start for the whole run (its wheel PID holds it)."""
 
 
@@ -116,7 +124,7 @@ def team_config(data: Mapping[str, Any], overrides: Mapping[str, Any] | None = N
     if not isinstance(robots, list) or not 1 <= len(robots) <= 16:
         raise ConfigError("a team configuration needs 1 to 16 [[robots]] tables")
     for key, value in (overrides or {}).items():
-        if value is not None:
+        if value is not None and not (key == "faults" and scenario.kind == "handover"):
             set_dotted(data, key, value)
     ExperimentConfig.from_dict(data)  # the shared tables on their own: errors name their keys
     members = []
@@ -128,7 +136,8 @@ def team_config(data: Mapping[str, Any], overrides: Mapping[str, Any] | None = N
         if "seed" not in own.get("run", {}):
             merged.setdefault("run", {})["seed"] = int(merged.get("run", {}).get("seed", 0)) + i
         for key, value in (overrides or {}).items():  # the command line wins over a robot's table
-            if value is not None and key != "run.seed":
+            worker_only = key == "faults" and scenario.kind == "handover"
+            if value is not None and key != "run.seed" and not (worker_only and r.get("role") != WORKER):
                 set_dotted(merged, key, value)
         try:
             cfg = ExperimentConfig.from_dict(merged)
@@ -151,6 +160,22 @@ def team_config(data: Mapping[str, Any], overrides: Mapping[str, Any] | None = N
             raise ConfigError(
                 f"scenario follow needs one robot with role 'leader' and one 'follower', got {roles}"
             )
+    if scenario.kind == "handover":
+        roles = sorted(m.role for m in members)
+        if roles != [STANDBY, WORKER]:
+            raise ConfigError(
+                f"scenario handover needs one robot with role 'worker' and one 'standby', got {roles}"
+            )
+        for m in members:
+            if m.config.reference.kind != "plan" or m.config.reference.goal is None:
+                raise ConfigError(
+                    f"scenario handover: robot {m.name!r} needs reference.kind = 'plan' and a goal"
+                )
+    if overrides and "faults" in overrides and scenario.kind == "handover":  # what reruns it: in the worker
+        robots = copy.deepcopy(robots)
+        for r in robots:
+            if r.get("role") == WORKER:
+                r["faults"] = copy.deepcopy(overrides["faults"])
     out = dict(data, robots=robots)
     if scenario.kind != "none" or "scenario" in data:
         out["scenario"] = {k: getattr(scenario, k) for k in ("kind", "distance", "rate", "latency")}
@@ -177,6 +202,17 @@ class DelayedReference:
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         return self.inner.sample(np.maximum(np.asarray(t, dtype=float) - self.delay, 0.0))
+
+
+class HoldReference:
+    """Stands at ``pose`` for ``duration`` [s] (a robot waiting for its task)."""
+
+    def __init__(self, pose: np.ndarray, duration: float) -> None:
+        self.initial_pose = np.asarray(pose, dtype=float)
+        self.duration = float(duration)
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        return np.tile(self.initial_pose, (len(np.atleast_1d(t)), 1))
 
 
 class FollowReference:
@@ -287,6 +323,7 @@ class Team:
     min_centre_distance: float = math.inf
     robot_contact_onsets: int = 0
     wall: float = 0.0
+    handover: dict[str, Any] | None = None
     _touching: bool = False
 
     @property
@@ -312,6 +349,8 @@ class Team:
                     else:
                         next(g)
                 self._watch()
+                if self.config.scenario.kind == "handover":
+                    self._brake_worker()
             for g in gens:
                 if g is not None:
                     try:
@@ -320,10 +359,57 @@ class Team:
                         pass
                     else:  # pragma: no cover - phases yield exactly n_pid times
                         raise RuntimeError("an experiment's step ran longer than its PID periods")
+            if self.config.scenario.kind == "handover":
+                self._hand_over()
         except BaseException:
             for e in self.experiments:
                 e.robot.stop()
             raise
+
+    def _brake_worker(self) -> None:
+        """The moment the worker's tolerance calls its fault critical (the ``handover`` event), its set
+        point goes to zero through the wheel PID and the motors' ramp (the stop layer's brake), instead of
+        within the MPC's Δu limits (0.25 m/s per 0.5-s step: 1-2 s from driving speed); its experiment's
+        controlled stop then starts from zero and ends the run at its next step."""
+        worker = self.experiments[[m.role for m in self.config.members].index(WORKER)]
+        tol = worker.tolerance
+        if tol is not None and any(e["event"] == "handover" for e in tol.events):
+            worker.robot.stop()
+            worker.u = np.zeros(3)
+
+    def _hand_over(self) -> None:
+        """Once the worker has stopped after its critical fault: the standby robot plans from where it
+        stands to the worker's goal around the stopped worker, starting at its next step."""
+        from twin.experiments.loop import PLAN_SETTLE
+        from twin.planning.planner import plan
+
+        roles = [m.role for m in self.config.members]
+        wi, si = roles.index(WORKER), roles.index(STANDBY)
+        worker, standby = self.experiments[wi], self.experiments[si]
+        tol = worker.tolerance
+        event = next((e for e in (tol.events if tol is not None else []) if e["event"] == "handover"), None)
+        if self.handover is not None or worker.stopped is None or event is None:
+            return
+        import shapely
+
+        stopped = worker.robot.plant.pose()
+        body = shapely.Point(stopped.x, stopped.y).buffer(
+            self.config.members[wi].config.robot.params().bumper_radius
+        )
+        cfg = self.config.members[si].config
+        start = standby.robot.plant.pose()
+        path = plan(
+            self.world, start=start, goal=cfg.reference.goal, margin=cfg.avoidance.margin, extra=[body]
+        )
+        t0 = standby.t
+        standby.reference = DelayedReference(path, t0)
+        standby.n_steps = standby.k + math.ceil((float(path.duration) + PLAN_SETTLE) / standby.ts)
+        self.handover = {
+            "t_detected": None if event is None else float(event["t"]),
+            "t_handover": float(t0),
+            "by": self.config.members[si].name,
+            "from": self.config.members[wi].name,
+        }
 
     def _watch(self) -> None:
         sep = self.fleet.separations()
@@ -389,7 +475,7 @@ class Team:
             "min_separation": self.min_centre_distance - 2 * radius,
             "collisions": self.robot_contact_onsets + world_collisions,
             "robot_collisions": self.robot_contact_onsets,
-            "duration": float(self.experiments[0].t),
+            "duration": max(float(e.t) for e in self.experiments),
             "timing": {"wall_s": self.wall, "physics_s": self.fleet.physics_time},
         }
         kind = self.config.scenario.kind
@@ -397,6 +483,8 @@ class Team:
             out["follow"] = self._follow_figures()
         elif kind == "rendezvous":
             out["rendezvous"] = self._rendezvous_figures(robots)
+        elif kind == "handover":
+            out["handover"] = self._handover_figures(robots)
         return out
 
     def _follow_figures(self) -> dict[str, float]:
@@ -413,6 +501,24 @@ class Team:
         ideal = np.column_stack([np.interp(target, s, trail[:, 0]), np.interp(target, s, trail[:, 1])])
         e = np.hypot(*(pf[:, :2] - ideal).T)[t >= FOLLOW_SETTLE]
         return {"distance_error_rms": float(np.sqrt(np.mean(e**2))), "distance_error_max": float(e.max())}
+
+    def _handover_figures(self, robots: list[dict[str, Any]]) -> dict[str, Any]:
+        roles = [m.role for m in self.config.members]
+        wi, si = roles.index(WORKER), roles.index(STANDBY)
+        faults = self.config.members[wi].config.faults
+        t_fault = min((f.t for f in faults), default=None)
+        h = dict(self.handover or {"t_detected": None, "t_handover": None, "by": None})
+        tr = self.traces[wi]
+        t, p = np.array(tr.t), np.array(tr.truth)[:, :2]
+        speed = np.concatenate([[0.0], np.hypot(*np.diff(p, axis=0).T) / np.diff(t)])
+        moving = np.flatnonzero(speed > STILL_SPEED)
+        h["t_stopped"] = None
+        if t_fault is not None and self.handover is not None:
+            last = moving[-1] if moving.size else -1
+            h["t_stopped"] = float(t[min(last + 1, len(t) - 1)]) if last < 0 or t[last] >= t_fault else None
+        h["t_fault"] = t_fault
+        h["reached_goal"] = bool(robots[si].get("reached_goal")) if self.handover is not None else False
+        return h
 
     def _rendezvous_figures(self, robots: list[dict[str, Any]]) -> dict[str, Any]:
         pos, head, arrive = [], [], []
@@ -461,6 +567,11 @@ def build_team(config: TeamConfig) -> Team:
         plans = [make_reference(m.config, world) for m in members]
         longest = max(float(p.duration) for p in plans)
         refs = [DelayedReference(p, longest - float(p.duration)) for p in plans]
+    elif config.scenario.kind == "handover":
+        roles = [m.role for m in members]
+        si = roles.index(STANDBY)
+        wait = make_reference(members[roles.index(WORKER)].config, world)
+        refs[si] = HoldReference(_start(members[si].config, world), float(wait.duration))
     elif config.scenario.kind == "follow":
         roles = [m.role for m in members]
         li, fi = roles.index("leader"), roles.index("follower")
@@ -557,5 +668,16 @@ def team_lines(summary: Mapping[str, Any], config: TeamConfig) -> list[str]:
         pos = ", ".join(f"{p * 100:.1f} cm" for p in r["position_error"])
         head = ", ".join(f"{math.degrees(h):.2f}°" for h in r["heading_error"])
         lines.append(f"  rendezvous: position error {pos}; heading error {head}; arrival gap {gap}")
+    if "handover" in s:
+        h = s["handover"]
+
+        def at(v: Any) -> str:
+            return "-" if v is None else f"{v:.2f} s"
+
+        lines.append(
+            f"  handover: fault at {at(h['t_fault'])}, detected {at(h['t_detected'])}, worker stopped "
+            f"{at(h['t_stopped'])}, handed to {h['by']} at {at(h['t_handover'])}, "
+            f"goal {'reached' if h['reached_goal'] else 'NOT reached'}"
+        )
     lines.append(f"  wall {s['timing']['wall_s']:.2f} s (physics {s['timing']['physics_s']:.2f} s)")
     return lines
