@@ -49,12 +49,9 @@ class Summary:
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
+    from twin.version import installed_version
 
-    try:
-        return version("twin")
-    except PackageNotFoundError:  # run from a source tree that was never installed
-        return "0+unknown"
+    return installed_version()
 
 
 def command_module(name: str) -> Any:

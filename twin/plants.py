@@ -24,9 +24,9 @@ from twin import kinematics
 from twin._validate import choice, finite_vector, multiple_of, non_negative, positive
 from twin.control.pid import PIDGains, WheelPID
 from twin.errors import ConfigError
-from twin.params import ROBOTINO4, RobotParams, WheelParams
+from twin.params import ROBOTINO4, RobotParams
 from twin.robot import PLANTS
-from twin.sim import Odometry, Twin, fault_with, quantise, wheel_index
+from twin.sim import Odometry, Twin, WheelState, fault_with, quantise, wheel_index
 from twin.types import MotorModel, Pose2D, Readings, WheelFaults
 
 
@@ -53,7 +53,7 @@ class WheelPlant(Protocol):
     def warnings(self) -> dict[str, int]: ...
 
 
-class KinematicPlant:
+class KinematicPlant(WheelState):
     """The paper's plant: kinematics + identified first-order motors, no physics.
 
     Per-wheel parameters and faults (`twin.params.WheelParams`, `twin.types.WHEEL_FAULTS`) act where
@@ -211,36 +211,9 @@ class KinematicPlant:
         return {}
 
     # ------------------------------------------------------------------------------- wheels, faults
-    def wheel(self, i: int) -> WheelParams:
-        """Wheel ``i``'s (0..2) parameters in effect now, faults included (as `twin.sim.Twin.wheel`)."""
-        w, f = self._wheels[wheel_index(i)], self._faults[i]
-        return WheelParams(
-            radius_scale=w.radius_scale * (1.0 - f.worn),
-            roller_friction=w.roller_friction,
-            torque_limit=0.0 if f.free else w.torque_limit * f.weak,  # type: ignore[operator]
-            kv=w.kv,
-            loop_gain=w.loop_gain,
-            response_time=w.response_time,
-        )
-
     def wheel_radii(self) -> np.ndarray:
         """Radius each wheel rolls on now in [m]."""
         return self.wheel_radius * np.array([self.wheel(i).radius_scale for i in range(3)])
-
-    def set_wheel(
-        self,
-        i: int,
-        *,
-        radius_scale: float | None = None,
-        roller_friction: float | None = None,
-        torque_limit: float | None = None,
-        kv: float | None = None,
-    ) -> None:
-        """Change wheel ``i``'s (0..2) parameters between steps; only ``radius_scale`` acts here."""
-        w = self._wheels[wheel_index(i)]
-        self._wheels[i] = w.changed(
-            radius_scale=radius_scale, roller_friction=roller_friction, torque_limit=torque_limit, kv=kv
-        )
 
     def set_fault(self, i: int, kind: str, value: float | None = None) -> None:
         """Give wheel ``i`` (0..2) a fault from now on; same kinds and values as `twin.sim.Twin.set_fault`."""
@@ -257,9 +230,6 @@ class KinematicPlant:
         for k in range(3) if i is None else (wheel_index(i),):
             self._faults[k] = WheelFaults()
 
-    def faults(self) -> tuple[WheelFaults, WheelFaults, WheelFaults]:
-        """The faults of wheels 1..3 now."""
-        return tuple(self._faults)  # type: ignore[return-value]
 
 
 def make_plant(

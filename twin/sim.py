@@ -491,7 +491,63 @@ _QPOS_SIZE = {0: 7, 1: 4, 2: 1, 3: 1}  # mjtJoint free, ball, slide, hinge
 _STALE, _POSITIONS, _FRESH = 0, 1, 2  # what of mjData's derived quantities matches the current state
 
 
-class Twin:
+class WheelState:
+    """Per-wheel parameters and faults that change between steps, for the twin and the kinematic plant.
+
+    A subclass keeps ``_wheels`` (three `twin.params.WheelParams`) and ``_faults`` (three
+    `twin.types.WheelFaults`) and applies a change to its physics in ``_wheel_changed(i)``.
+    """
+
+    _wheels: list[WheelParams]
+    _faults: list[WheelFaults]
+
+    def wheel(self, i: int) -> WheelParams:
+        """Wheel ``i``'s (0..2) parameters in effect now, faults included (every field resolved)."""
+        w, f = self._wheels[wheel_index(i)], self._faults[i]
+        return WheelParams(
+            radius_scale=w.radius_scale * (1.0 - f.worn),
+            roller_friction=w.roller_friction,
+            torque_limit=0.0 if f.free else w.torque_limit * f.weak,  # type: ignore[operator]
+            kv=w.kv,
+            loop_gain=w.loop_gain,
+            response_time=w.response_time,
+        )
+
+    def set_wheel(
+        self,
+        i: int,
+        *,
+        radius_scale: float | None = None,
+        roller_friction: float | None = None,
+        torque_limit: float | None = None,
+        kv: float | None = None,
+    ) -> None:
+        """Change wheel ``i``'s (0..2) parameters between steps (a None field stays as it is).
+
+        Units and ranges as in `twin.params.WheelParams`. Faults act on top of these values. On the twin a
+        new ``radius_scale`` rescales the rollers' geometry in place (sizes, positions, bounding volumes;
+        the robot settles on it within a few steps) and ``roller_friction`` needs the floor contact
+        pairs; on the kinematic plant only ``radius_scale`` acts.
+        """
+        w = self._wheels[wheel_index(i)]
+        self._check_wheel_change(roller_friction)
+        self._wheels[i] = w.changed(
+            radius_scale=radius_scale, roller_friction=roller_friction, torque_limit=torque_limit, kv=kv
+        )
+        self._wheel_changed(i)
+
+    def faults(self) -> tuple[WheelFaults, WheelFaults, WheelFaults]:
+        """The faults of wheels 1..3 now."""
+        return tuple(self._faults)  # type: ignore[return-value]
+
+    def _check_wheel_change(self, roller_friction: float | None) -> None:
+        """Refuse a change this plant cannot make (ConfigError)."""
+
+    def _wheel_changed(self, i: int) -> None:
+        """Apply wheel ``i``'s new parameters or faults to the physics."""
+
+
+class Twin(WheelState):
     """The Robotino 4 twin: owns a MuJoCo model and data and steps them at a control period.
 
     The model is built from ``params`` (`load_spec`), wheel by wheel (`RobotParams.wheels`). Between steps
@@ -1088,44 +1144,9 @@ class Twin:
         return {mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(self.data.warning) if w.number}
 
     # ------------------------------------------------------------------------------- wheels, faults
-    def wheel(self, i: int) -> WheelParams:
-        """Wheel ``i``'s (0..2) parameters in effect now, faults included (every field resolved)."""
-        w, f = self._wheels[wheel_index(i)], self._faults[i]
-        return WheelParams(
-            radius_scale=w.radius_scale * (1.0 - f.worn),
-            roller_friction=w.roller_friction,
-            torque_limit=0.0 if f.free else w.torque_limit * f.weak,
-            kv=w.kv,
-            loop_gain=w.loop_gain,
-            response_time=w.response_time,
-        )
-
     def wheel_radii(self) -> np.ndarray:
         """Envelope radius each wheel rolls on now in [m] (the contact sinks it by about 0.2 mm)."""
         return self.params.wheel_radius * np.array([self.wheel(i).radius_scale for i in range(3)])
-
-    def set_wheel(
-        self,
-        i: int,
-        *,
-        radius_scale: float | None = None,
-        roller_friction: float | None = None,
-        torque_limit: float | None = None,
-        kv: float | None = None,
-    ) -> None:
-        """Change wheel ``i``'s (0..2) parameters between steps (a None field stays as it is).
-
-        Units and ranges as in `twin.params.WheelParams`. Faults act on top of these values. A new
-        ``radius_scale`` rescales the rollers' geometry in place (sizes, positions, bounding volumes);
-        the robot settles on it within a few steps. ``roller_friction`` needs the floor contact pairs.
-        """
-        w = self._wheels[wheel_index(i)]
-        if roller_friction is not None and not self.contact_pairs:
-            raise ConfigError("roller_friction can change at run time only with contact_pairs=True")
-        self._wheels[i] = w.changed(
-            radius_scale=radius_scale, roller_friction=roller_friction, torque_limit=torque_limit, kv=kv
-        )
-        self._apply_wheel(i)
 
     def set_fault(self, i: int, kind: str, value: float | None = None) -> None:
         """Give wheel ``i`` (0..2) a fault from now on (see `twin.types.WHEEL_FAULTS`).
@@ -1152,9 +1173,12 @@ class Twin:
             self._wheels[k] = self._built[k]
             self._apply_wheel(k)
 
-    def faults(self) -> tuple[WheelFaults, WheelFaults, WheelFaults]:
-        """The faults of wheels 1..3 now."""
-        return tuple(self._faults)
+    def _check_wheel_change(self, roller_friction: float | None) -> None:
+        if roller_friction is not None and not self.contact_pairs:
+            raise ConfigError("roller_friction can change at run time only with contact_pairs=True")
+
+    def _wheel_changed(self, i: int) -> None:
+        self._apply_wheel(i)
 
     def _apply_wheel(self, i: int) -> None:
         m, w, f = self.model, self.wheel(i), self._faults[i]

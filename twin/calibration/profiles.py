@@ -65,7 +65,8 @@ def resolve_with_profile(
     (a command's own defaults) ← profile ← file ← ``overrides`` (None values ignored)."""
     from twin.experiments.config import resolve
 
-    return resolve(toml_path, overrides, base=base, profile=profile)
+    data = None if profile is None else load_profile(profile)
+    return resolve(toml_path, overrides, base=base, profile=data)
 
 
 def robot_of(profile: Mapping[str, Any]) -> tuple[RobotParams, float | None]:
@@ -82,7 +83,7 @@ def robot_config(profile: str | Path | None, config: str | Path | None = None) -
     ``.params()`` and ``.floor`` give the robot's parameters and the floor friction."""
     from twin.experiments.config import resolve
 
-    return resolve(config, profile=profile).robot
+    return resolve(config, profile=None if profile is None else load_profile(profile)).robot
 
 
 def profile_of(params: RobotParams, base: Mapping[str, Any] | None = None) -> dict[str, Any]:

@@ -446,18 +446,16 @@ def resolve(
     overrides: Mapping[str, Any] | None = None,
     *,
     base: Mapping[str, Any] | None = None,
-    profile: str | Path | None = None,
+    profile: Mapping[str, Any] | None = None,
 ) -> ExperimentConfig:
-    """Defaults ← dotted ``base`` (a command's own defaults) ← ``profile`` (a calibration profile's
-    name or file, `twin.calibration.profiles`) ← TOML file ← dotted ``overrides`` (None values ignored),
+    """Defaults ← dotted ``base`` (a command's own defaults) ← ``profile`` (a calibration profile's data,
+    `twin.calibration.profiles.load_profile`) ← TOML file ← dotted ``overrides`` (None values ignored),
     validated; an error in the file names it."""
     data: dict[str, Any] = {}
     for key, value in (base or {}).items():
         set_dotted(data, key, value)
     if profile is not None:
-        from twin.calibration.profiles import load_profile
-
-        data = merge(data, load_profile(profile))
+        data = merge(data, profile)
     if toml_path is not None:
         file_data = load_toml(toml_path)
         try:

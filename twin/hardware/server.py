@@ -492,9 +492,9 @@ class TwinServer:
         self.scan_provider = scan_provider
         self.fault_hook = fault_hook
         self.max_connections = int(max_connections)
-        from twin.cli import _version
+        from twin.version import installed_version
 
-        self.version = _version()
+        self.version = installed_version()
         self.battery = routes.Battery()
         self.io = routes.IOState()
         # the camera renders a copy of the served model: the physics may change the twin's own (wheel faults)

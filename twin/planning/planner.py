@@ -37,7 +37,7 @@ import numpy as np
 import shapely
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
-from shapely.geometry import LineString, Point, box
+from shapely.geometry import LineString, Point
 from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 from shapely.ops import nearest_points
@@ -46,11 +46,9 @@ from twin._validate import non_negative, positive
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4
 from twin.types import Pose2D
-from twin.worlds.world import World
+from twin.worlds.world import DEFAULT_MARGIN, QUAD_SEGS, World, free_space
 
-DEFAULT_MARGIN = 0.05
-"""Clearance kept beyond the body radius by the planned polyline [m]."""
-QUAD_SEGS = 6
+__all__ = ["DEFAULT_MARGIN", "QUAD_SEGS", "free_space", "plan"]
 
 
 @dataclass(frozen=True)
@@ -138,14 +136,6 @@ class TimeShifted:
 
 
 # ------------------------------------------------------------------------------------------ geometry
-
-
-def free_space(world: World, inflate: float, extra: Sequence[BaseGeometry] = ()) -> BaseGeometry:
-    """Where the robot's centre may be: bounds minus footprints (and ``extra``) buffered by ``inflate``."""
-    grow = inflate / math.cos(math.pi / (4 * QUAD_SEGS))
-    parts = [g.buffer(grow, quad_segs=QUAD_SEGS) for g in [*world.footprints(), *extra]]
-    region = box(*world.bounds)
-    return region.difference(shapely.union_all(parts)) if parts else region
 
 
 def _reflex_vertices(free: BaseGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

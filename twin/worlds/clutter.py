@@ -16,7 +16,7 @@ from twin._validate import positive, positive_int
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4
 from twin.types import Pose2D
-from twin.worlds.world import Box, Cylinder, Wall, World
+from twin.worlds.world import DEFAULT_MARGIN, Box, Cylinder, Wall, World, free_space
 
 ROOM = 4.0
 
@@ -63,11 +63,20 @@ def clutter_world(
                       start=start, goal=goal)
         if not ensure_path:
             return world
-        from twin.planning.planner import plan
-
-        try:
-            plan(world, radius=radius)
+        if has_path(world, radius):
             return world
-        except ConfigError:
-            continue
     raise ConfigError(f"clutter seed {seed}: no world with a path from start to goal in {attempts} tries")
+
+
+
+def has_path(world: World, radius: float = ROBOTINO4.body_radius, margin: float = DEFAULT_MARGIN) -> bool:
+    """True when the map planner finds a path from ``world``'s start to its goal: both keep ``radius`` +
+    ``margin`` [m] clearance and lie in one connected piece of the free space (`free_space`), which is
+    what `twin.planning.planner.plan` asks before its visibility graph connects them."""
+    free = free_space(world, radius + margin)
+    tol = free.buffer(1e-7)
+    pieces = [p.buffer(1e-7) for p in getattr(free, "geoms", [free])]
+    ends = [Point(world.start.x, world.start.y), Point(world.goal.x, world.goal.y)]
+    if not all(tol.covers(e) for e in ends):
+        return False
+    return any(p.covers(ends[0]) and p.covers(ends[1]) for p in pieces)

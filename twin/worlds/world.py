@@ -30,6 +30,12 @@ from twin.errors import ConfigError
 from twin.params import ROBOTINO4
 from twin.types import Pose2D
 
+DEFAULT_MARGIN = 0.05
+"""Clearance kept beyond the body radius by the planned polyline [m] (`twin.planning.planner.plan`)."""
+QUAD_SEGS = 6
+"""Segments per quarter circle of the buffered footprints (`free_space`)."""
+
+
 WORLDS_DIR = Path(__file__).resolve().parent.parent / "assets" / "worlds"
 SHAPES = ("box", "cylinder")
 BUILTIN_WORLDS = ("lab", "box", "clutter")
@@ -437,3 +443,11 @@ def load_world(name_or_path: str | Path, seed: int = 0, radius: float = ROBOTINO
     from twin._validate import read_toml
 
     return world_from_dict(read_toml("world file", path), radius)
+
+
+def free_space(world: World, inflate: float, extra: Sequence[BaseGeometry] = ()) -> BaseGeometry:
+    """Where the robot's centre may be: bounds minus footprints (and ``extra``) buffered by ``inflate``."""
+    grow = inflate / math.cos(math.pi / (4 * QUAD_SEGS))
+    parts = [g.buffer(grow, quad_segs=QUAD_SEGS) for g in [*world.footprints(), *extra]]
+    region = box(*world.bounds)
+    return region.difference(shapely.union_all(parts)) if parts else region
