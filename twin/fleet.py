@@ -27,7 +27,7 @@ import numpy as np
 from twin._validate import positive
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4, RobotParams
-from twin.sim import ROBOT_XML, SCENE_XML, Twin, _add_floor_pairs, _apply_params, load_spec
+from twin.sim import _STALE, ROBOT_XML, SCENE_XML, Twin, _add_floor_pairs, _apply_params, load_spec
 
 if TYPE_CHECKING:
     from twin.worlds import World
@@ -135,7 +135,8 @@ class Fleet:
             self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
         self.data = mujoco.MjData(self.model)
         self.world = world
-        self.twins: tuple[Twin, ...] = tuple(
+        self.twins: tuple[Twin, ...] = ()
+        self.twins = tuple(
             Twin.bound(
                 self.model,
                 self.data,
@@ -177,6 +178,14 @@ class Fleet:
     def time(self) -> float:
         """Simulated time in [s]."""
         return float(self.data.time)
+
+    def moved(self, twin: Twin) -> None:
+        """``twin`` was put somewhere else between steps (`Twin.reset`): every other robot's readings of
+        this instant are taken again."""
+        for t in self.twins:
+            if t is not twin:
+                t._stage = _STALE
+                t._ir = None
 
     def stage(self, twin: Twin) -> None:
         """``twin`` has set its wheel set points for the next control period (`Twin.step`); the physics

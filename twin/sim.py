@@ -837,6 +837,8 @@ class Twin(WheelState):
             self._driver.update(self.data, 0.0)
             mujoco.mj_forward(self.model, self.data)
         self._odometry.reset(p, self.wheel_angles())
+        if self.fleet is not None:  # the others' sensors see this robot where it now is
+            self.fleet.moved(self)
 
     @property
     def time(self) -> float:

@@ -53,6 +53,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--robots", type=int, default=1, help=f"serve this many twins, one port each (1..{MAX_ROBOTS})"
     )
     p.add_argument(
+        "--shared-world",
+        action="store_true",
+        help="the --robots N robots in one world and one physics (they see and bump into each other), "
+        "robot i at --start (or the world's start) + i m along x, facing +x",
+    )
+    p.add_argument(
         "--time-factor",
         type=float,
         default=1.0,
@@ -164,8 +170,30 @@ def run(args: argparse.Namespace) -> Summary:
             flush=True,
         )
     servers: list[TwinServer] = []
+    if getattr(args, "shared_world", False):
+        from twin.hardware.server import shared_world_servers
+
+        poses = [(start[0] + i, start[1], 0.0 if i else start[2]) for i in range(args.robots)]
+        if world is not None:
+            for i, pose in enumerate(poses[1:], start=1):
+                world.check_start(pose, f"robot {i}'s start")
+        servers = shared_world_servers(
+            args.robots,
+            args.host,
+            [args.port + i for i in range(args.robots)] if args.port else None,
+            params=params,
+            perturbation=perturbation,
+            start_poses=poses,
+            time_factor=factor,
+            fault_hook=wheel_fault_hook,
+            world=world,
+            laser=args.laser,
+        )
+        for s in servers:
+            for t, body in schedule:
+                s.schedule_fault(t, body)
     try:
-        for i in range(args.robots):
+        for i in range(0 if servers else args.robots):
             port = args.port + i if args.port else 0
             servers.append(
                 TwinServer(

@@ -444,6 +444,9 @@ class TwinServer:
             (`twin.hardware.faults.wheel_fault_hook`: wheel faults and perturbations, as ``twin serve``).
         camera: Serve ``/cam0`` (False: 503, as without an OpenGL backend).
         max_connections: Connections served at once.
+        twin: Serve this robot instead of a twin of its own: a handle of a `twin.fleet.Fleet`, whose
+            physics steps once every robot's server has stepped (`shared_world_servers`).
+        step_lock: The lock around the twin's steps and queries (the fleet's servers share one).
         idle_timeout: Close a keep-alive connection idle for this long in [s].
         request_timeout: A request must arrive whole within this in [s].
     """
@@ -467,6 +470,8 @@ class TwinServer:
         max_connections: int = MAX_CONNECTIONS,
         idle_timeout: float = IDLE_TIMEOUT,
         request_timeout: float = REQUEST_TIMEOUT,
+        twin: Twin | None = None,
+        step_lock: Any = None,
     ) -> None:
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise ConfigError(f"port must be an integer in [0, 65535], got {port!r}")
@@ -481,7 +486,11 @@ class TwinServer:
         self.idle_timeout = float(idle_timeout)
         self.request_timeout = float(request_timeout)
         self.params = params
-        self.twin = Twin(params, control_period=control_period, perturbation=perturbation, world=world)
+        if twin is None:
+            twin = Twin(params, control_period=control_period, perturbation=perturbation, world=world)
+        else:  # one robot of a shared world (`twin.fleet.Fleet`): no camera copy of the whole fleet
+            camera = False
+        self.twin = twin
         self.twin.reset(start_pose)
         if laser and scan_provider is None:
             scan_provider = LaserProvider(self.twin.control_period)
@@ -500,7 +509,9 @@ class TwinServer:
         # the camera renders a copy of the served model: the physics may change the twin's own (wheel faults)
         self._camera = _Camera(copy.deepcopy(self.twin.model)) if camera else None
         self._lock = threading.Lock()  # set point, counters
-        self._step_lock = threading.Lock()  # the twin itself: one step, reset or query at a time
+        # the twin itself: one step, reset or query at a time (shared by the servers of a shared world,
+        # whose robots step in one physics)
+        self._step_lock = step_lock if step_lock is not None else threading.Lock()
         self._wake = threading.Event()
         self._setpoint = np.zeros(3)
         self._last_command = -math.inf
@@ -858,6 +869,8 @@ class TwinServer:
         self.drive.command(cmd)
         self.drive.advance(self.dt)
         self._truth_theta += float(kinematics.wrap_angle(self.twin.pose().theta - prev))
+        if self.twin.fleet is not None:  # the fleet steps in whichever server's thread comes last
+            self._truth_theta = self.twin.pose().theta
         power = float(np.dot(self.twin.motor_torques(), self.twin.wheel_speeds()))
         self.battery.update(power, self.dt, now)
         if self.scan_provider is not None:
@@ -1314,3 +1327,55 @@ def _vector(value: Any, n: int, what: str) -> np.ndarray:
         return protocol._numbers(value, n, what)
     except ProtocolError as e:
         raise ConfigError(str(e)) from None
+
+
+def shared_world_servers(
+    n: int,
+    host: str = "127.0.0.1",
+    ports: list[int] | None = None,
+    *,
+    params: RobotParams = ROBOTINO4,
+    perturbation: Perturbation | None = None,
+    start_poses: list[tuple[float, float, float]] | None = None,
+    world: Any = None,
+    control_period: float = 0.01,
+    **server_options: Any,
+) -> list[TwinServer]:
+    """``n`` servers, one per robot of one `twin.fleet.Fleet` (robots ``robot0`` ..): each a whole robot
+    API on its own port, all robots in one world and one physics (they see and bump into each other).
+    Start poses default to 1 m apart along x from the origin, all facing +x. The physics steps when every
+    server has stepped its robot, so a paused server holds the whole world."""
+    from twin.fleet import Fleet, Member
+
+    pert = perturbation or Perturbation()
+    poses = start_poses or [(float(i), 0.0, 0.0) for i in range(n)]
+    if len(poses) != n:
+        raise ConfigError(f"{n} robots need {n} start poses, got {len(poses)}")
+    fleet = Fleet(
+        [Member(f"robot{i}", pert.apply(params)) for i in range(n)],
+        control_period=control_period,
+        world=world,
+        floor_friction=pert.floor_friction,
+    )
+    lock = threading.Lock()
+    servers: list[TwinServer] = []
+    try:
+        for i in range(n):
+            port = ports[i] if ports else 0
+            server = TwinServer(
+                host,
+                port,
+                params=params,
+                control_period=control_period,
+                start_pose=poses[i],
+                world=world,
+                twin=fleet[i],
+                step_lock=lock,
+                **server_options,
+            )
+            servers.append(server)
+    except ConfigError:
+        for srv in servers:
+            srv.stop()
+        raise
+    return servers
