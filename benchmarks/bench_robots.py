@@ -7,7 +7,11 @@ package's one-robot path (`twin.sim.Twin`, no fleet) is the reference. Rounds in
 keep the best of ``--repeat`` (the machine is shared). Printed: wall time, physics time, the cost per
 robot over the one-robot path (target ≤ 1.1), and each robot's MSE beside its run alone.
 
-    python benchmarks/bench_robots.py [--duration 20] [--repeat 3] [--json]
+With ``--corridor N``: instead, N seeded variations of two robots swapping the ends of a 1.2 m wide
+corridor head-on with cooperative MPC (`twin.experiments.team.corridor_data`): collisions, closest
+approach and each arrival over the time the slower robot takes alone (no deadlock: <= 2).
+
+    python benchmarks/bench_robots.py [--duration 20] [--repeat 3] [--corridor N] [--json]
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import json
 import time
 
 from twin.experiments import ExperimentConfig, build
-from twin.experiments.team import Trace, build_team, team_config
+from twin.experiments.team import Trace, build_team, corridor_arrivals, corridor_data, team_config
 
 
 def _robot(i: int) -> dict:
@@ -58,7 +62,11 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time per case [s]")
     ap.add_argument("--repeat", type=int, default=3, help="rounds (best kept)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--corridor", type=int, default=0, metavar="N", help="N corridor swaps instead")
     args = ap.parse_args()
+    if args.corridor:
+        corridor(args.corridor, args.json)
+        return
     best: dict[str, tuple] = {}
     for _ in range(args.repeat):
         for name, fn in (
@@ -93,6 +101,35 @@ def main() -> None:
     for r in rows:
         mse = "" if r["mse_x"] is None else " ".join(f"{v:.3e}" for v in r["mse_x"])
         print(f"  {r['case']:<16} {r['wall_s']:9.2f} {r['physics_s']:12.2f} {r['per_robot']:27.2f}  {mse}")
+
+
+def corridor(n: int, as_json: bool) -> None:
+    rows = []
+    for seed in range(n):
+        data, alone = corridor_data(seed)
+        team = build_team(team_config(data)).run()
+        s = team.summary()
+        ratio = max(corridor_arrivals(team, data)) / alone
+        rows.append(
+            {
+                "seed": seed,
+                "collisions": s["collisions"],
+                "robot_collisions": s["robot_collisions"],
+                "min_centre_distance": s["min_centre_distance"],
+                "arrival_over_alone": ratio,
+            }
+        )
+    ok = sum(r["collisions"] == 0 and r["arrival_over_alone"] <= 2.0 for r in rows)
+    if as_json:
+        print(json.dumps({"corridor": rows, "passed": ok}))
+        return
+    print(f"corridor swap, 1.2 m wide, cooperative MPC: {ok} of {n} variations without contact or deadlock")
+    for r in rows:
+        print(
+            f"  seed {r['seed']:>2}: {r['collisions']} collisions ({r['robot_collisions']} robot-robot), "
+            f"closest {r['min_centre_distance']:.3f} m between centres, arrival {r['arrival_over_alone']:.2f}"
+            " x alone"
+        )
 
 
 if __name__ == "__main__":

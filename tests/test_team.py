@@ -9,7 +9,15 @@ import pytest
 from twin.cli import main
 from twin.errors import ConfigError
 from twin.experiments import ExperimentConfig
-from twin.experiments.team import build_team, load_team, run_team, scenario_path, team_config
+from twin.experiments.team import (
+    build_team,
+    corridor_arrivals,
+    corridor_data,
+    load_team,
+    run_team,
+    scenario_path,
+    team_config,
+)
 from twin.fleet import Fleet, Member
 from twin.sim import Twin
 
@@ -158,3 +166,20 @@ def test_handover_to_the_standby_robot(fault):
     assert h["by"] == "standby" and h["reached_goal"] and s["collisions"] == 0
     assert s["robots"][1]["goal_error"] < 0.05
     assert cfg.members[1].config.faults == ()  # the command line's fault goes to the worker alone
+
+
+def test_corridor_swap_with_cooperative_mpc():
+    # variation 0 of the head-on swap; all 20: python benchmarks/bench_robots.py --corridor 20
+    data, alone = corridor_data(0)
+    team = build_team(team_config(data)).run()
+    s = team.summary()
+    assert s["collisions"] == 0 and s["min_separation"] > 0.0, s  # no robot-robot nor wall contact
+    assert max(corridor_arrivals(team, data)) <= 2 * alone  # no deadlock
+
+
+def test_corridor_head_on_without_cooperation_collides():
+    # the same swap with each MPC blind to the other: the robots run into each other (what the rows prevent)
+    data, _ = corridor_data(0)
+    data["scenario"]["cooperative"] = False
+    s = build_team(team_config(data)).run().summary()
+    assert s["robot_collisions"] >= 1

@@ -19,6 +19,8 @@ Scenarios (files under ``twin/assets/scenarios/``, `SCENARIOS`):
                 waiting at its start, plans from there to the worker's goal around the stopped worker (a
                 disc of its body radius on the map, `twin.planning.planner.plan`'s ``extra``) and finishes.
                 A command line's ``faults`` replace the worker's only.
+    ``cooperative = true`` (any scenario): each robot's MPC keeps off the others' predicted positions
+                over its horizon (`CooperativeMPC`), the stop layer (when on) as the safety net.
     rendezvous  every robot drives its planned path to its own goal (transfer pose); the shorter plans
                 wait at their start so that all arrive together (`DelayedReference`).
 """
@@ -61,18 +63,25 @@ class ScenarioConfig:
     distance: float = 0.8
     rate: float = 10.0
     latency: float = 0.05
+    cooperative: bool = False
 
     @classmethod
     def of(cls, table: Mapping[str, Any]) -> ScenarioConfig:
-        unknown = set(table) - {"kind", "distance", "rate", "latency"}
+        unknown = set(table) - {"kind", "distance", "rate", "latency", "cooperative"}
         if unknown:
             raise ConfigError(
-                f"unknown key scenario.{sorted(unknown)[0]} (valid: kind, distance, rate, latency)"
+                f"unknown key scenario.{sorted(unknown)[0]} "
+                "(valid: kind, distance, rate, latency, cooperative)"
             )
+        coop = table.get("cooperative", False)
+        if not isinstance(coop, bool):
+            raise ConfigError(f"scenario.cooperative must be true or false, got {coop!r}")
         kind = table.get("kind", "none")
         if kind not in SCENARIO_KINDS:
             raise ConfigError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)}, got {kind!r}")
-        out = cls(kind, *(float(table.get(k, getattr(cls, k))) for k in ("distance", "rate", "latency")))
+        out = cls(
+            kind, *(float(table.get(k, getattr(cls, k))) for k in ("distance", "rate", "latency")), coop
+        )
         for name, lo, hi in (("distance", 0.3, 10.0), ("rate", 0.1, 1000.0), ("latency", 0.0, 5.0)):
             v = getattr(out, name)
             if not lo <= v <= hi:
@@ -178,7 +187,8 @@ def team_config(data: Mapping[str, Any], overrides: Mapping[str, Any] | None = N
                 r["faults"] = copy.deepcopy(overrides["faults"])
     out = dict(data, robots=robots)
     if scenario.kind != "none" or "scenario" in data:
-        out["scenario"] = {k: getattr(scenario, k) for k in ("kind", "distance", "rate", "latency")}
+        keys = ("kind", "distance", "rate", "latency", "cooperative")
+        out["scenario"] = {k: getattr(scenario, k) for k in keys}
     return TeamConfig(tuple(members), scenario, out)
 
 
@@ -282,6 +292,96 @@ class FollowReference:
             out[beyond, 0] += d * math.cos(th)
             out[beyond, 1] += d * math.sin(th)
         return out
+
+
+COOP_TURN = math.radians(30.0)
+"""Angle [rad] by which each robot turns the normal of its half-plane against another robot (towards
+its left, a right-hand rule): two robots head-on then both give way to their right instead of stopping
+nose to nose on the plane between them (the two rows stay parallel, so they still separate the robots)."""
+COOP_REACH = 2.0
+"""Distance [m] between predicted positions beyond which another robot adds no row."""
+
+
+class CooperativeMPC:
+    """An MPC that keeps off the other robots' predicted positions (cooperative MPC).
+
+    Each robot posts its predicted positions after every solve on a shared ``board``; before the next
+    solve, for every other robot within `COOP_REACH` at horizon step i, the half-plane
+    ``n_i · p(i) ≤ n_i · (a_i + b_i) / 2 − (2 r + margin) / 2`` keeps this robot on its side of the plane
+    halfway between its own linearisation point ``a_i`` (its last plan one step on) and the other's
+    predicted ``b_i``, with ``n_i`` the direction to the other turned by `COOP_TURN`. Both robots keep
+    their half of the gap, so predicted bodies stay ``margin`` apart. An infeasible QP is retried with the
+    rows through the linearisation points, then without them (the inner MPC's fallback after that).
+    The inner MPC needs one half-plane slot per other robot (``controller.half_plane_slots``).
+    """
+
+    def __init__(
+        self, inner: Any, name: str, board: dict[str, tuple[int, np.ndarray]], radius: float, margin: float
+    ) -> None:
+        self.inner, self.name, self.board = inner, name, board
+        self.distance = 2.0 * radius + margin
+        self.k = 0
+        self._predicted: np.ndarray | None = None
+        self.rows = 0
+        """Rows in use over the run (summed over steps)."""
+        self.relaxed = 0
+        """Steps solved only with the rows relaxed or dropped."""
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.__dict__["inner"], name)
+
+    def reset(self, u_prev: np.ndarray | None = None) -> None:
+        self._predicted = None
+        self.k = 0
+        self.board.pop(self.name, None)
+        self.inner.reset(u_prev)
+
+    def _rows(self, at: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        hp = len(at)
+        others = [(k, p) for n, (k, p) in sorted(self.board.items()) if n != self.name]
+        normals = np.tile(np.array([1.0, 0.0]), (hp, max(len(others), 1), 1))
+        offsets = at[:, :1] + 1000.0 + np.zeros((hp, normals.shape[1]))  # unused: far beyond
+        active = np.zeros(offsets.shape, dtype=bool)
+        c, s = math.cos(COOP_TURN), math.sin(COOP_TURN)  # counter-clockwise: the forbidden side turns left
+        for j, (k_j, pred) in enumerate(others):
+            idx = np.clip(np.arange(1, hp + 1) + (self.k - k_j), 0, len(pred) - 1)
+            b = pred[idx]
+            d = b - at
+            dist = np.hypot(d[:, 0], d[:, 1])
+            near = (dist < COOP_REACH) & (dist > 1e-9)
+            n = d / np.where(dist > 1e-9, dist, 1.0)[:, None]
+            n = np.column_stack([c * n[:, 0] - s * n[:, 1], s * n[:, 0] + c * n[:, 1]])
+            off = np.einsum("hj,hj->h", n, 0.5 * (at + b)) - 0.5 * self.distance
+            normals[near, j] = n[near]
+            offsets[near, j] = off[near]
+            active[near, j] = True
+        return normals, offsets, active
+
+    def solve(self, x0: np.ndarray, x_ref: np.ndarray, u_prev: np.ndarray) -> Any:
+        x_ref = np.asarray(x_ref, dtype=float)
+        pred = self._predicted
+        at = np.vstack([pred[2:, :2], pred[-1:, :2]]) if pred is not None else x_ref[:, :2].copy()
+        normals, offsets, active = self._rows(at)
+        self.rows += int(active.sum())
+        self.inner.set_half_planes(normals, offsets)
+        res = self.inner.solve(x0, x_ref, u_prev)
+        if not res.solved and active.any():
+            through = np.einsum("hkj,hj->hk", normals, at)
+            for attempt in ((normals, np.where(active, np.maximum(offsets, through), offsets)), None):
+                if attempt is None:
+                    self.inner.clear_half_planes()
+                else:
+                    self.inner.set_half_planes(*attempt)
+                res = self.inner.solve(x0, x_ref, u_prev)
+                if res.solved:
+                    self.relaxed += 1
+                    break
+        if res.solved:
+            self._predicted = np.asarray(res.predicted, dtype=float)
+        if np.all(np.isfinite(res.predicted)):
+            self.board[self.name] = (self.k, np.asarray(res.predicted, dtype=float)[:, :2].copy())
+        self.k += 1
+        return res
 
 
 # ------------------------------------------------------------------------------------------ the team
@@ -545,7 +645,7 @@ def build_team(config: TeamConfig) -> Team:
     """The fleet and every robot's stack, ready to step (see the module docstring)."""
     from twin.control.pid import PIDGains, WheelPID
     from twin.estimation import StateEstimator
-    from twin.experiments.loop import build, make_reference
+    from twin.experiments.loop import build, make_controller, make_reference
     from twin.fleet import Fleet, Member
     from twin.plants import TwinRobot
 
@@ -589,13 +689,22 @@ def build_team(config: TeamConfig) -> Team:
         refs[li], refs[fi] = lead_ref, follow
     experiments, traces = [], []
     starts = []
+    board: dict[str, tuple[int, np.ndarray]] = {}
     for i, m in enumerate(members):
         c = m.config
+        mpc = None
+        if config.scenario.cooperative:
+            slots = max(c.controller.half_plane_slots, len(members) - 1)
+            c = c.with_overrides({"controller.half_plane_slots": slots})
+            params = c.robot.params()
+            mpc = CooperativeMPC(
+                make_controller(c, world), m.name, board, params.bumper_radius, c.avoidance.margin
+            )
         robot = TwinRobot(
             fleet[i],
             WheelPID(c.pid_period, PIDGains(kp=c.pid.kp, ki=c.pid.ki), limit=fleet[i].wheel_speed_limit),
         )
-        exp = build(c, robot=robot, reference=refs[i], world=world)
+        exp = build(c, robot=robot, reference=refs[i], mpc=mpc, world=world)
         trace = Trace()
         exp.add_observer(trace)
         experiments.append(exp)
@@ -681,3 +790,55 @@ def team_lines(summary: Mapping[str, Any], config: TeamConfig) -> list[str]:
         )
     lines.append(f"  wall {s['timing']['wall_s']:.2f} s (physics {s['timing']['physics_s']:.2f} s)")
     return lines
+
+
+def corridor_data(seed: int, length: float = 6.0, width: float = 1.2) -> tuple[dict, float]:
+    """Two robots swapping the ends of a corridor ``width`` wide, head-on on its centre line (their MPC
+    boxes keep the centres 6 cm more than a radius off the walls: the box holds at the MPC instants only,
+    and 0.63 m of the 1.2 m remain for passing, 0.56 m needed); seeded
+    variations of their lanes (±5 cm) and speeds (0.15-0.3 m/s). Returns the team's data and the time
+    the slower one takes alone [s]."""
+    rng = np.random.default_rng(seed)
+    r, y = 0.2265, width / 2
+    dy, v = rng.uniform(-0.05, 0.05, 2), rng.uniform(0.15, 0.3, 2)
+    walls = [
+        {"start": [-0.05, -0.025], "end": [length + 0.05, -0.025]},
+        {"start": [-0.05, width + 0.025], "end": [length + 0.05, width + 0.025]},
+    ]
+    world = {"name": "corridor", "bounds": [0.0, r + 0.06, length, width - r - 0.06], "start": [0.5, y, 0.0]}
+    world["walls"] = walls
+    ends = [
+        ([0.5, y + dy[0]], [length - 0.5, y + dy[0]], 0.0),
+        ([length - 0.5, y + dy[1]], [0.5, y + dy[1]], np.pi),
+    ]
+    robots = [
+        {
+            "name": name,
+            "reference": {
+                "kind": "line",
+                "x0": [*a, th],
+                "params": {"start": a, "end": b, "speed": float(s)},
+            },
+        }
+        for name, (a, b, th), s in zip(("east", "west"), ends, v, strict=True)
+    ]
+    alone = float(max((length - 1.0) / v))
+    data = {
+        "world": world,
+        "estimator": {"noise": 0.0},
+        "avoidance": {"margin": 0.1},
+        "run": {"duration": float(np.ceil(2 * alone)), "seed": seed},
+        "scenario": {"cooperative": True},
+        "robots": robots,
+    }
+    return data, alone
+
+
+def corridor_arrivals(team: Team, data: dict) -> list[float]:
+    """When each robot of a `corridor_data` team first came within 5 cm of its end [s] (inf: never)."""
+    out = []
+    for tr, r in zip(team.traces, data["robots"], strict=True):
+        t, p = np.array(tr.t), np.array(tr.truth)[:, :2]
+        at = np.flatnonzero(np.hypot(*(p - r["reference"]["params"]["end"]).T) < 0.05)
+        out.append(float(t[at[0]]) if at.size else math.inf)
+    return out
