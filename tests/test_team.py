@@ -168,9 +168,11 @@ def test_handover_to_the_standby_robot(fault):
     assert cfg.members[1].config.faults == ()  # the command line's fault goes to the worker alone
 
 
-def test_corridor_swap_with_cooperative_mpc():
-    # variation 0 of the head-on swap; all 20: python benchmarks/bench_robots.py --corridor 20
-    data, alone = corridor_data(0)
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(20))
+def test_corridor_swap_with_cooperative_mpc(seed):
+    # the head-on swap's 20 seeded variations (also: python benchmarks/bench_robots.py --corridor 20)
+    data, alone = corridor_data(seed)
     team = build_team(team_config(data)).run()
     s = team.summary()
     assert s["collisions"] == 0 and s["min_separation"] > 0.0, s  # no robot-robot nor wall contact

@@ -310,8 +310,9 @@ class CooperativeMPC:
     ``n_i · p(i) ≤ n_i · (a_i + b_i) / 2 − (2 r + margin) / 2`` keeps this robot on its side of the plane
     halfway between its own linearisation point ``a_i`` (its last plan one step on) and the other's
     predicted ``b_i``, with ``n_i`` the direction to the other turned by `COOP_TURN`. Both robots keep
-    their half of the gap, so predicted bodies stay ``margin`` apart. An infeasible QP is retried with the
-    rows through the linearisation points, then without them (the inner MPC's fallback after that).
+    their half of the gap, so predicted bodies stay ``margin`` apart. An infeasible QP is not relaxed: the
+    inner MPC's fallback (its last plan shifted, then a controlled stop) moves the robot, which on the
+    corridor swap kept the robots apart where relaxing the rows let two of 20 variations touch.
     The inner MPC needs one half-plane slot per other robot (``controller.half_plane_slots``).
     """
 
@@ -324,8 +325,8 @@ class CooperativeMPC:
         self._predicted: np.ndarray | None = None
         self.rows = 0
         """Rows in use over the run (summed over steps)."""
-        self.relaxed = 0
-        """Steps solved only with the rows relaxed or dropped."""
+        self.fallback_steps = 0
+        """Steps whose QP was not solved (the inner MPC's fallback moved the robot)."""
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.__dict__["inner"], name)
@@ -365,17 +366,8 @@ class CooperativeMPC:
         self.rows += int(active.sum())
         self.inner.set_half_planes(normals, offsets)
         res = self.inner.solve(x0, x_ref, u_prev)
-        if not res.solved and active.any():
-            through = np.einsum("hkj,hj->hk", normals, at)
-            for attempt in ((normals, np.where(active, np.maximum(offsets, through), offsets)), None):
-                if attempt is None:
-                    self.inner.clear_half_planes()
-                else:
-                    self.inner.set_half_planes(*attempt)
-                res = self.inner.solve(x0, x_ref, u_prev)
-                if res.solved:
-                    self.relaxed += 1
-                    break
+        if not res.solved:  # the inner MPC's fallback moved (its last plan shifted, then a stop)
+            self.fallback_steps += 1
         if res.solved:
             self._predicted = np.asarray(res.predicted, dtype=float)
         if np.all(np.isfinite(res.predicted)):
