@@ -19,6 +19,7 @@ LAYERS: dict[str, int] = {
     "twin.serialize": 0,
     "twin.interrupts": 0,
     "twin.progress": 0,
+    "twin.live_target": 0,
     "twin.params": 1,
     "twin.kinematics": 1,
     "twin.estimation": 1,
@@ -61,6 +62,9 @@ KNOWN_UPWARD = {
     ("twin.viz.figures", "twin.experiments.config"),
     ("twin.viz.figures", "twin.experiments.record"),
     ("twin.viz.recorder", "twin.experiments.config"),
+    ("twin.viz.live", "twin.experiments.config"),
+    ("twin.viz.live", "twin.experiments.record"),
+    ("twin.faults.campaign", "twin.experiments.record"),
     ("twin.commands.doctor", "twin"),  # the package's location, twin.__file__, for the render check's child
 }
 
