@@ -158,8 +158,10 @@ class RunLog:
 class RunWriter:
     """Appends rows to ``timeseries.csv`` in a run folder, flushing every ``flush_every`` rows.
 
-    Rows wait in memory as plain float lists and go to the file a block at a time; the csv module writes
-    a float as its ``repr`` (shortest round-trip text), the format of every run folder."""
+    Rows wait in memory as plain float lists and go to the file a block at a time, each value as its
+    ``repr`` (the shortest text that reads back as the same float; ``nan``, ``inf``), comma-separated,
+    lines ending in CRLF: the bytes the csv module writes for floats (the header goes through it), at
+    half its cost (it checks every field for quoting)."""
 
     def __init__(self, run_dir: str | Path, columns: list[str], flush_every: int = 50) -> None:
         if not columns or columns[0] != "t":
@@ -182,9 +184,9 @@ class RunWriter:
         """Append one sample; missing columns are written as NaN."""
         self._append([float(row.get(c, np.nan)) for c in self.columns])
 
-    def write_values(self, values: np.ndarray) -> None:
-        """Append one sample given as values in column order."""
-        self._append(np.asarray(values, dtype=float).ravel().tolist())
+    def write_values(self, values: np.ndarray | list[float]) -> None:
+        """Append one sample given as values in column order (a list must hold Python floats)."""
+        self._append(values if type(values) is list else np.asarray(values, dtype=float).ravel().tolist())
 
     def _append(self, row: list[float]) -> None:
         self._rows.append(row)
@@ -200,7 +202,11 @@ class RunWriter:
     def flush(self) -> None:
         """Write buffered rows through to the file."""
         if self._rows:
-            self._writer.writerows(self._rows)
+            try:
+                text = "".join([",".join(map(float.__repr__, r)) + "\r\n" for r in self._rows])
+            except TypeError:  # an int or a bool among the values: the float it stands for
+                text = "".join([",".join([repr(float(v)) for v in r]) + "\r\n" for r in self._rows])
+            self._buf.write(text)
             self._rows = []
         self._file.write(self._buf.getvalue())
         self._file.flush()

@@ -45,8 +45,23 @@ START_TRANSIENT = 5.0
 CONFIG_FILE = "config.toml"
 SUMMARY_FILE = "summary.json"
 
-_COL = {c: i for i, c in enumerate(RUN_COLUMNS)}
-_RES = _COL[RESIDUAL_COLUMNS[0]]
+_N = len(RUN_COLUMNS)
+_NAN3 = [math.nan] * 3
+_NAN9 = [math.nan] * 9
+_NAN_RES = [math.nan] * len(RESIDUAL_COLUMNS)
+_LAYOUT = (
+    ["t"]
+    + [f"{a}_{k}" for k in ("ref", "est", "true", "odom") for a in XYT]
+    + ["vx_cmd", "vy_cmd", "omega_cmd"]
+    + [f"w{i}_{k}" for k in ("ref", "meas", "set") for i in (1, 2, 3)]
+    + [f"wheel{i}_angle" for i in (1, 2, 3)]
+    + [f"ir{i}" for i in range(1, 10)]
+    + ["bumper", "solve_time", "status", "mpc_mode", "err_x", "err_y", "err_theta"]
+    + list(RESIDUAL_COLUMNS)
+)
+"""The order in which `RunRecorder.on_sample` appends a row's values; it must be `RUN_COLUMNS`."""
+if _LAYOUT != list(RUN_COLUMNS):  # pragma: no cover - a column added to one and not the other
+    raise ImportError("RunRecorder.on_sample's row layout no longer matches twin.runlog.RUN_COLUMNS")
 
 
 @dataclass(frozen=True)
@@ -103,7 +118,7 @@ class RunRecorder:
     def __init__(self, experiment: Experiment, out: str | Path | None = None) -> None:
         self.experiment = experiment
         self.run_dir = Path(out) if out is not None else None
-        self.rows: list[np.ndarray] = []
+        self.rows: list[list[float]] = []
         self.plan_t: list[float] = []
         self.plans: list[np.ndarray] = []
         self.steps: list[StepRecord] = []
@@ -118,49 +133,49 @@ class RunRecorder:
 
     # ------------------------------------------------------------------------------------ observer
     def on_sample(self, s: Sample) -> None:
-        row = np.full(len(RUN_COLUMNS), np.nan)
+        # the row as a list of Python floats in `RUN_COLUMNS` order (`_LAYOUT`): a numpy row filled
+        # slice by slice cost more than the values themselves
         r, rd = s.reference, s.readings
-        row[1:4] = r
-        row[4:7] = s.estimate
-        if rd.truth is not None:
-            tr = rd.truth
-            self._theta_true = unwrap_near(tr.theta, self._theta_true)
-            row[7:10] = (tr.x, tr.y, self._theta_true)
-            row[_COL["err_x"]] = tr.x - r[0]
-            row[_COL["err_y"]] = tr.y - r[1]
-            row[_COL["err_theta"]] = float(wrap_angle(self._theta_true - r[2]))
-        if rd.odometry is not None:
-            o = rd.odometry
+        ref = r.tolist()
+        row = [s.t, *ref, *s.estimate.tolist()]
+        tr = rd.truth
+        if tr is not None:
+            self._theta_true = th = unwrap_near(tr.theta, self._theta_true)
+            row += (tr.x, tr.y, th)
+        else:
+            row += _NAN3
+        o = rd.odometry
+        if o is not None:
             self._theta_odom = unwrap_near(o.theta, self._theta_odom)
-            row[10:13] = (o.x, o.y, self._theta_odom)
-        row[13:16] = s.command
-        for name, value in (
-            ("w1_ref", rd.wheel_reference),
-            ("w1_meas", rd.wheel_measured),
-            ("w1_set", rd.wheel_set_point),
-            ("wheel1_angle", rd.wheel_angles),
-        ):
-            if value is not None:
-                i = _COL[name]
-                row[i : i + 3] = value
-        if rd.distances is not None:
-            i = _COL["ir1"]
-            row[i : i + 9] = rd.distances
-        if rd.bumper is not None:
-            row[_COL["bumper"]] = float(rd.bumper)
-        if s.step is not None:
-            code = STATUS_CODES.get(s.step.mode, math.nan)
-            row[_COL["solve_time"]] = s.step.solve_time
-            row[_COL["status"]] = code
-            row[_COL["mpc_mode"]] = code
+            row += (o.x, o.y, self._theta_odom)
+        else:
+            row += _NAN3
+        row += s.command.tolist()
+        for value in (rd.wheel_reference, rd.wheel_measured, rd.wheel_set_point, rd.wheel_angles):
+            row += _NAN3 if value is None else value.tolist()
+        row += _NAN9 if rd.distances is None else rd.distances.tolist()
+        row.append(math.nan if rd.bumper is None else float(rd.bumper))
+        step = s.step
+        if step is not None:
+            code = float(STATUS_CODES.get(step.mode, math.nan))
+            row += (float(step.solve_time), code, code)
+        else:
+            row += _NAN3
+        if tr is not None:
+            row += (tr.x - ref[0], tr.y - ref[1], float(wrap_angle(self._theta_true - ref[2])))
+        else:
+            row += _NAN3
         monitor = self.experiment.diagnosis
         if monitor is not None:
             last = monitor.last
-            row[_RES : _RES + len(RESIDUAL_COLUMNS)] = [last[c] for c in RESIDUAL_COLUMNS]
-        row[0] = s.t
+            row += [last[c] for c in RESIDUAL_COLUMNS]
+        else:
+            row += _NAN_RES
+        if len(row) != _N:
+            raise ValueError(f"a run row has {len(row)} values for {_N} columns (a reading of another size)")
         self.rows.append(row)
-        if s.step is not None:
-            self._plan(s.t, s.step)
+        if step is not None:
+            self._plan(s.t, step)
         if self.writer is not None:
             self.writer.write_values(row)
 
