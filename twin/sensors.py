@@ -94,7 +94,8 @@ class SharpIR:
         """The firmware's conversion of a voltage [V] to metres, clamped to [range[0], out_of_range]."""
         vv = np.maximum(np.asarray(v, dtype=float), self.floor_voltage)
         d = ((vv + self.c) / self.a) ** (-1.0 / self.b)
-        return np.clip(d, self.range[0], self.out_of_range)
+        # np.clip's values without its Python wrapper (a few µs on nine readings, every PID period)
+        return np.minimum(np.maximum(d, self.range[0]), self.out_of_range)
 
     def ray_angles(self) -> np.ndarray:
         return np.linspace(-self.half_angle, self.half_angle, self.rays) if self.rays > 1 else np.zeros(1)
@@ -207,10 +208,9 @@ def ir_from_rays(
 def ir_nothing_seen(n: int, sensor: SharpIR = IR, rng: np.random.Generator | None = None) -> np.ndarray:
     """Readings [m] of ``n`` IR sensors none of whose rays hits anything: `ir_from_rays` of all-inf rays,
     bit for bit and with the same noise draws, without the beam arithmetic."""
-    v = np.full(n, sensor.floor_voltage)
-    if rng is not None:
-        v = v + rng.normal(0.0, sensor.voltage_noise, size=v.shape)
-    return sensor.distance(v)
+    if rng is None:
+        return sensor.distance(np.full(n, sensor.floor_voltage))
+    return sensor.distance(sensor.floor_voltage + rng.normal(0.0, sensor.voltage_noise, size=n))
 
 
 def ir_distances(model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator | None = None,

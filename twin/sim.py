@@ -661,16 +661,18 @@ class Twin:
         z, _, qx, qy, _ = self.data.qpos[a + 2 : a + 7].tolist()
         rzz = 1.0 - 2.0 * (qx * qx + qy * qy)  # z component of the base's z axis
         tilt = math.sqrt(max(0.0, 1.0 - rzz * rzz))
-        return all(
-            z + zc * rzz - half * abs(rzz) - radius * tilt > reach + FLOOR_CLEARANCE
-            for zc, half, radius, reach in self._floor_cylinders
-        )
+        for zc, half, radius, reach in self._floor_cylinders:
+            if not z + zc * rzz - half * abs(rzz) - radius * tilt > reach + FLOOR_CLEARANCE:
+                return False
+        return True
 
     # ----------------------------------------------------------------------------------------- state
     def reset(self, pose: Pose2D | tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         """Put the robot at rest at ``pose`` (x, y [m], theta [rad]); odometry restarts there."""
         p = finite_vector("pose", pose.as_array() if isinstance(pose, Pose2D) else pose, 3)
         mujoco.mj_resetData(self.model, self.data)
+        self._angles_now: np.ndarray | None = None
+        self._angles_time = math.nan
         for i, f in enumerate(self._faults):  # at rest, a brake holds at once
             self._brake_start[i] = None
             if f.locked:
@@ -719,8 +721,8 @@ class Twin:
         cmd = finite_vector("wheel_speeds", wheel_speeds, 3)
         lim = self.wheel_speed_limit
         self._target = np.minimum(np.maximum(cmd, -lim), lim)  # np.clip's values, without its wrapper
-        q = self.data.qpos
-        x0, y0 = q[self._qadr], q[self._qadr + 1]
+        q, a = self.data.qpos, self._qadr
+        x0, y0 = q[a : a + 2].tolist()
         if self._brake_start != [None, None, None] or self._driver is not None:
             self._step_one_by_one()
         else:
@@ -741,13 +743,17 @@ class Twin:
             self._touching = touching
         self._stage = _STALE
         self._ir = None
-        self._distance += math.hypot(q[self._qadr] - x0, q[self._qadr + 1] - y0)
-        yaw = yaw_of_quat(q[self._qadr + 3 : self._qadr + 7])
+        x1, y1, _, *quat = q[a : a + 7].tolist()  # plain floats: the same arithmetic, no numpy scalars
+        self._distance += math.hypot(x1 - x0, y1 - y0)
+        yaw = yaw_of_quat(quat)
         d = yaw - self._yaw
         d -= 2.0 * math.pi * round(d / (2.0 * math.pi))
         self._theta += d
         self._yaw = yaw
-        self._odometry.update(self.wheel_angles(), self.control_period, d)
+        self._angles_now = None
+        angles = self.wheel_angles()
+        self._angles_now, self._angles_time = angles, self.data.time
+        self._odometry.update(angles, self.control_period, d)
 
     def _set_command(self, cmd: np.ndarray) -> None:
         self._command = cmd
@@ -835,6 +841,10 @@ class Twin:
     # ------------------------------------------------------------------------------------ robot side
     def wheel_angles(self) -> np.ndarray:
         """Encoder angles of the three wheels in [rad], quantised to the encoder's counts if it has any."""
+        # read up to three times per PID period (odometry, PID, sample): the step's own, while nothing
+        # has moved since (only `step` and `reset` move the twin)
+        if self._angles_now is not None and self._angles_time == self.data.time:
+            return self._angles_now.copy()
         return quantise(self.data.qpos[self._wheel_qadr].copy(), self._counts)
 
     def wheel_speeds(self) -> np.ndarray:

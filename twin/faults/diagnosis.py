@@ -342,7 +342,7 @@ class DiagnosisMonitor:
                     eligible[i] = 0.0  # a healthy motor at its torque limit lags its (unlimited) model
         self._recent.append(eligible)
         if len(self._recent) == self.th.confirm:
-            worst = max(min(col) for col in zip(*self._recent, strict=True))
+            worst = max(map(min, zip(*self._recent, strict=True)))
             if worst > self.peaks["speed"]:
                 self.peaks["speed"] = worst
         for i in range(3):
@@ -352,7 +352,12 @@ class DiagnosisMonitor:
                 over = True  # a healthy servo gives kv·gear·(set point − speed): >= 0.05 N m here
             if abs(meas[i]) < STILL and abs(meas[i] - r_model[i]) > ASKED:  # the model turns it
                 over = True  # still although asked to move: a slow wheel's lock or stuck encoder
-            if eff is not None and i + 1 not in self._faulty and self._count[i] + over < self.th.confirm:
+            if (
+                eff is not None
+                and abs(r_model[i]) > LAG  # `_plateau_test`'s first condition, without the call
+                and i + 1 not in self._faulty
+                and self._count[i] + over < self.th.confirm
+            ):
                 self._plateau_test(new, i, t, eff[i], r_model[i])
             if over:
                 if self._count[i] == 0:
@@ -490,7 +495,8 @@ class DiagnosisMonitor:
     ) -> None:
         key = (kind, wheel)
         if not hit or t - self._last_fast < SETTLE:
-            self._over_since.pop(key, None)
+            if self._over_since:
+                self._over_since.pop(key, None)
             return
         since = self._over_since.setdefault(key, t)
         hold = self.th.hold if hold is None else hold
