@@ -73,6 +73,17 @@ def finite_vector(name: str, value: Any, size: int) -> np.ndarray:
     return arr
 
 
+def finite_floats(name: str, value: Any, size: int) -> list[float]:
+    """`finite_vector` as a list of Python floats; a float array of shape (size,) is checked without
+    numpy's per-call overhead (its sum is finite exactly when every entry is, barring overflow near 1e308,
+    which then takes `finite_vector`'s path and its message)."""
+    if type(value) is np.ndarray and value.shape == (size,) and value.dtype == np.float64:
+        out = value.tolist()
+        if math.isfinite(sum(out)):
+            return out
+    return finite_vector(name, value, size).tolist()
+
+
 def choice(name: str, value: Any, choices: Iterable[str]) -> str:
     """``value`` as one of ``choices``."""
     options = list(choices)

@@ -357,6 +357,7 @@ class TwinRobot:
         """Run wheel ``i`` (0..2) open loop from now on: its set point is its reference (fault tolerance for
         a lying encoder; the motor's own speed loop still runs)."""
         self._bypass[wheel_index(i)] = True
+        self._bypassed = True
 
     def set_wheel_gain(self, i: int, gain: float) -> None:
         """Scale wheel ``i``'s (0..2) speed references by ``gain`` from the next command on (e.g. 1 / (1 − f)
@@ -366,6 +367,7 @@ class TwinRobot:
     def clear_sensor_faults(self) -> None:
         """Every sensor healthy again (and no wheel bypassed or rescaled)."""
         self._bypass = np.zeros(3, dtype=bool)
+        self._bypassed = False  # any wheel bypassed (a flag: numpy's any() per PID period cost more)
         self._gain = np.ones(3)
         self._stuck: dict[int, float] = {}
         self._noise_sigma = np.zeros(3)
@@ -418,7 +420,7 @@ class TwinRobot:
                     self._noise_next = self._rng.standard_normal(3) * self._noise_sigma
                 self._angles = angles
                 self._w_set = self.pid.update(self._w_ref, self._meas)
-                if self._bypass.any():
+                if self._bypassed:
                     self._w_set = np.where(self._bypass, self._w_ref, self._w_set)
                 self.timing["pid"] += pc() - t0
             t0 = pc()

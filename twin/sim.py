@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from twin import kinematics
-from twin._validate import choice, finite_float, finite_vector, multiple_of, positive
+from twin._validate import choice, finite_float, finite_floats, finite_vector, multiple_of, positive
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4, RobotParams, WheelParams
 from twin.types import WHEEL_FAULTS, MotorModel, Obstacle, Pose2D, SensorReadings, WheelFaults
@@ -559,6 +559,9 @@ class Twin:
         self._wheel_qadr = np.array([m.joint(w).qposadr[0] for w in WHEELS])
         self._wheel_vadr = np.array([m.joint(w).dofadr[0] for w in WHEELS])
         self._motor_ids = np.array([m.actuator(a).id for a in MOTORS])
+        ids = self._motor_ids.tolist()
+        contiguous = ids == list(range(ids[0], ids[0] + len(ids)))
+        self._motor_slice = slice(ids[0], ids[-1] + 1) if contiguous else self._motor_ids
         self._sensor_adr = {
             m.sensor(i).name: (int(m.sensor_adr[i]), int(m.sensor_dim[i])) for i in range(m.nsensor)
         }
@@ -718,9 +721,10 @@ class Twin:
         the controller ramps towards them (`RobotParams.wheel_acceleration_limit`, `_ramp_command`).
         Raises ConfigError for anything but three finite numbers; MuJoCo never sees a NaN.
         """
-        cmd = finite_vector("wheel_speeds", wheel_speeds, 3)
+        c0, c1, c2 = finite_floats("wheel_speeds", wheel_speeds, 3)
         lim = self.wheel_speed_limit
-        self._target = np.minimum(np.maximum(cmd, -lim), lim)  # np.clip's values, without its wrapper
+        # np.clip's values, without numpy's per-call overhead
+        self._target = np.array([min(max(c0, -lim), lim), min(max(c1, -lim), lim), min(max(c2, -lim), lim)])
         q, a = self.data.qpos, self._qadr
         x0, y0 = q[a : a + 2].tolist()
         if self._brake_start != [None, None, None] or self._driver is not None:
@@ -757,7 +761,7 @@ class Twin:
 
     def _set_command(self, cmd: np.ndarray) -> None:
         self._command = cmd
-        self.data.ctrl[self._motor_ids] = cmd * self._gear
+        self.data.ctrl[self._motor_slice] = cmd * self._gear
 
     def _ramping(self) -> bool:
         """True while the applied set point has not reached the target (the controller is ramping)."""
@@ -873,7 +877,7 @@ class Twin:
 
     def motor_torques(self) -> np.ndarray:
         """Motor shaft torques [N m] of the three motors."""
-        return self.data.actuator_force[self._motor_ids].copy()
+        return self.data.actuator_force[self._motor_slice].copy()
 
     def odometry(self) -> Pose2D:
         """The robot's own dead-reckoned pose (encoders, nominal wheel radius and L)."""

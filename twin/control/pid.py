@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin._validate import finite_vector, multiple_of, non_negative, positive
+from twin._validate import finite_floats, finite_vector, multiple_of, non_negative, positive
 from twin.params import ROBOTINO4
 from twin.types import MotorModel
 
@@ -179,8 +179,8 @@ class WheelPID:
     def update(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray:
         """One PID period: wheel speed set points [rad/s] from references and measured speeds [rad/s]
         (the mean over the period just ended if ``averaged``)."""
-        r = finite_vector("wheel speed reference", reference, 3).tolist()
-        y = finite_vector("measured wheel speeds", measured, 3).tolist()
+        r = finite_floats("wheel speed reference", reference, 3)
+        y = finite_floats("measured wheel speeds", measured, 3)
         g = self.gains
         kp, ki, kd, dt, lim = g.kp, g.ki, g.kd, self.period, self.limit
         kf, taus = self._kl, self._taul
