@@ -371,3 +371,38 @@ def test_the_robot_is_stopped_when_the_run_ends_before_anything_is_written():
     assert np.any(exp.robot.read({"wheels"}).wheel_reference != 0.0)  # moving mid-run
     exp.run()
     assert len(seen) == 1 and np.all(seen[0] == 0.0)
+
+
+def test_time_series_text_reads_back_as_the_recorded_floats(paper):
+    # the CSV is written as repr joins (twin.runlog.RunWriter): every value must read back bit for bit as
+    # the float the recorder held, NaN where it held NaN, and the bytes must be what the csv module
+    # writes for those rows (the format of every run folder before)
+    import csv
+    import io
+
+    disk, mem = RunLog.load(paper.run_dir), paper.log
+    assert len(disk) == len(mem) == 45 * 20 + 1
+    for k in COLUMNS:
+        a, b = disk[k], mem[k]
+        assert np.array_equal(np.isnan(a), np.isnan(b)), k
+        assert np.array_equal(a.view(np.int64)[~np.isnan(a)], b.view(np.int64)[~np.isnan(b)]), k
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(COLUMNS)
+    w.writerows(np.column_stack([mem[k] for k in COLUMNS]).tolist())
+    assert (paper.run_dir / "timeseries.csv").read_bytes() == buf.getvalue().encode()
+
+
+def test_run_writer_takes_ints_and_numpy_values_as_the_floats_they_stand_for(tmp_path):
+    from twin.runlog import RunWriter
+
+    with RunWriter(tmp_path, ["t", "a", "b"], flush_every=2) as w:
+        w.write_values([0.1, 2, True])  # ints and bools in a list: their float's repr, not "2"/"True"
+        w.write_values(np.array([0.2, np.nan, -np.inf]))
+        w.write({"t": 0.30000000000000004, "b": 7})
+        # a block is on disk as soon as it is full, before close (an interrupted run keeps it)
+        assert (tmp_path / "timeseries.csv").read_text().count("\n") == 3
+    text = (tmp_path / "timeseries.csv").read_text().splitlines()
+    assert text == ["t,a,b", "0.1,2.0,1.0", "0.2,nan,-inf", "0.30000000000000004,nan,7.0"]
+    log = RunLog.load(tmp_path)
+    assert log["t"].tolist() == [0.1, 0.2, 0.30000000000000004] and log["b"][2] == 7.0

@@ -612,3 +612,33 @@ def test_the_bumper_shortcut_holds_exactly_where_the_base_cannot_touch_the_floor
         assert tw._bumper_clear() == clear
         assert tw.bumper_force() == tw.sensor("bumper")[0]
         assert (base_contacts() > 0) != clear
+
+
+def test_wheel_angles_are_the_joints_after_every_step_and_reset(twin):
+    # the twin keeps the angles its step read for the PID and the sample at the same instant: they must
+    # be the joints' positions now, after a step, a reset (same time, another state) and a second step,
+    # and a caller's copy must not be the kept one
+    twin.reset()
+    joints = lambda: twin.data.qpos[twin._wheel_qadr]  # noqa: E731
+    for _ in range(3):
+        twin.step(np.array([2.0, -1.0, 0.5]))
+        a = twin.wheel_angles()
+        assert np.array_equal(a, joints()) and np.any(a != 0.0)
+        a[:] = 99.0
+        assert np.array_equal(twin.wheel_angles(), joints())
+    twin.reset((0.3, 0.0, 1.0))
+    assert np.array_equal(twin.wheel_angles(), joints()) and np.all(twin.wheel_angles() == 0.0)
+
+
+def test_wheel_speed_set_points_are_validated_as_before(twin):
+    from twin._validate import finite_floats
+
+    twin.reset()
+    for bad in ([1.0, float("nan"), 0.0], np.array([1.0, np.inf, 0.0]), np.array([np.nan, 1.0, 0.0])):
+        with pytest.raises(ConfigError, match="wheel_speeds must be finite"):
+            twin.step(bad)
+    with pytest.raises(ConfigError, match="3 numbers"):
+        twin.step(np.zeros(4))
+    # huge but finite: the sum overflows, the full check passes it
+    assert finite_floats("x", np.array([1e308, 1e308, 0.0]), 3) == [1e308, 1e308, 0.0]
+    assert finite_floats("x", [1, 2, 3], 3) == [1.0, 2.0, 3.0]
