@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from twin import kinematics
-from twin._validate import choice, finite_float, finite_vector, multiple_of, positive
+from twin._validate import choice, finite_float, finite_floats, finite_vector, multiple_of, positive
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4, RobotParams, WheelParams
 from twin.types import WHEEL_FAULTS, MotorModel, Obstacle, Pose2D, SensorReadings, WheelFaults
@@ -680,6 +680,9 @@ class Twin(WheelState):
         self._wheel_qadr = np.array([m.joint(n(w)).qposadr[0] for w in WHEELS])
         self._wheel_vadr = np.array([m.joint(n(w)).dofadr[0] for w in WHEELS])
         self._motor_ids = np.array([m.actuator(n(a)).id for a in MOTORS])
+        ids = self._motor_ids.tolist()
+        contiguous = ids == list(range(ids[0], ids[0] + len(ids)))
+        self._motor_slice = slice(ids[0], ids[-1] + 1) if contiguous else self._motor_ids
         self._sensor_adr = {  # this robot's sensors, by their names without the prefix
             m.sensor(i).name[len(prefix) :]: (int(m.sensor_adr[i]), int(m.sensor_dim[i]))
             for i in range(m.nsensor)
@@ -794,10 +797,10 @@ class Twin(WheelState):
         z, _, qx, qy, _ = self.data.qpos[a + 2 : a + 7].tolist()
         rzz = 1.0 - 2.0 * (qx * qx + qy * qy)  # z component of the base's z axis
         tilt = math.sqrt(max(0.0, 1.0 - rzz * rzz))
-        return all(
-            z + zc * rzz - half * abs(rzz) - radius * tilt > reach + FLOOR_CLEARANCE
-            for zc, half, radius, reach in self._floor_cylinders
-        )
+        for zc, half, radius, reach in self._floor_cylinders:
+            if not z + zc * rzz - half * abs(rzz) - radius * tilt > reach + FLOOR_CLEARANCE:
+                return False
+        return True
 
     # ----------------------------------------------------------------------------------------- state
     def reset(self, pose: Pose2D | tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
@@ -811,6 +814,8 @@ class Twin(WheelState):
             d.qvel[self._own_dof] = 0.0
             d.qacc_warmstart[self._own_dof] = 0.0
             d.act[self._own_act] = 0.0
+        self._angles_now: np.ndarray | None = None
+        self._angles_time = math.nan
         for i, f in enumerate(self._faults):  # at rest, a brake holds at once
             self._brake_start[i] = None
             if f.locked:
@@ -858,14 +863,15 @@ class Twin(WheelState):
         the controller ramps towards them (`RobotParams.wheel_acceleration_limit`, `_ramp_command`).
         Raises ConfigError for anything but three finite numbers; MuJoCo never sees a NaN.
         """
-        cmd = finite_vector("wheel_speeds", wheel_speeds, 3)
+        c0, c1, c2 = finite_floats("wheel_speeds", wheel_speeds, 3)
         lim = self.wheel_speed_limit
-        self._target = np.minimum(np.maximum(cmd, -lim), lim)  # np.clip's values, without its wrapper
+        # np.clip's values, without numpy's per-call overhead
+        self._target = np.array([min(max(c0, -lim), lim), min(max(c1, -lim), lim), min(max(c2, -lim), lim)])
         if self.fleet is not None:  # the fleet steps every robot's physics together (`twin.fleet.Fleet.step`)
             self.fleet.stage(self)
             return
-        q = self.data.qpos
-        x0, y0 = q[self._qadr], q[self._qadr + 1]
+        q, a = self.data.qpos, self._qadr
+        x0, y0 = q[a : a + 2].tolist()
         if self._brake_start != [None, None, None] or self._driver is not None:
             self._step_one_by_one()
         else:
@@ -901,7 +907,7 @@ class Twin(WheelState):
 
     def _after_physics(self, x0: float, y0: float) -> None:
         """Bookkeeping after a control period of physics that started with the base at (x0, y0) [m]."""
-        q = self.data.qpos
+        q, a = self.data.qpos, self._qadr
         if self._world_geoms.size:
             touching = bool(self.world_contacts())
             self.contact_onsets += touching and not self._touching
@@ -909,17 +915,21 @@ class Twin(WheelState):
             self._touching = touching
         self._stage = _STALE
         self._ir = None
-        self._distance += math.hypot(q[self._qadr] - x0, q[self._qadr + 1] - y0)
-        yaw = yaw_of_quat(q[self._qadr + 3 : self._qadr + 7])
+        x1, y1, _, *quat = q[a : a + 7].tolist()  # plain floats: the same arithmetic, no numpy scalars
+        self._distance += math.hypot(x1 - x0, y1 - y0)
+        yaw = yaw_of_quat(quat)
         d = yaw - self._yaw
         d -= 2.0 * math.pi * round(d / (2.0 * math.pi))
         self._theta += d
         self._yaw = yaw
-        self._odometry.update(self.wheel_angles(), self.control_period, d)
+        self._angles_now = None
+        angles = self.wheel_angles()
+        self._angles_now, self._angles_time = angles, self.data.time
+        self._odometry.update(angles, self.control_period, d)
 
     def _set_command(self, cmd: np.ndarray) -> None:
         self._command = cmd
-        self.data.ctrl[self._motor_ids] = cmd * self._gear
+        self.data.ctrl[self._motor_slice] = cmd * self._gear
 
     def _ramping(self) -> bool:
         """True while the applied set point has not reached the target (the controller is ramping)."""
@@ -993,6 +1003,10 @@ class Twin(WheelState):
     # ------------------------------------------------------------------------------------ robot side
     def wheel_angles(self) -> np.ndarray:
         """Encoder angles of the three wheels in [rad], quantised to the encoder's counts if it has any."""
+        # read up to three times per PID period (odometry, PID, sample): the step's own, while nothing
+        # has moved since (only `step` and `reset` move the twin)
+        if self._angles_now is not None and self._angles_time == self.data.time:
+            return self._angles_now.copy()
         return quantise(self.data.qpos[self._wheel_qadr].copy(), self._counts)
 
     def wheel_speeds(self) -> np.ndarray:
@@ -1021,7 +1035,7 @@ class Twin(WheelState):
 
     def motor_torques(self) -> np.ndarray:
         """Motor shaft torques [N m] of the three motors."""
-        return self.data.actuator_force[self._motor_ids].copy()
+        return self.data.actuator_force[self._motor_slice].copy()
 
     def odometry(self) -> Pose2D:
         """The robot's own dead-reckoned pose (encoders, nominal wheel radius and L)."""
