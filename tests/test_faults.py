@@ -394,3 +394,33 @@ def test_served_twin_takes_faults_over_http():
         assert bad.status_code == 400 and "wheel 1, 2 or 3, got 4" in bad.json()["error"]
         assert requests.post(u, json={"kind": "clear"}, timeout=5).status_code == 200
         assert srv.twin.faults()[1].healthy
+
+
+def test_remote_monitor_takes_a_command_anywhere_in_its_round_trip():
+    """A 0.25 m/s step whose command reached the robot only at its acknowledgement (60 ms after sending, a
+    loaded host): judged against the command from half its round trip on, the robot's ramp looks 30-50 ms
+    late on wheels 1 and 3 and alarms; judged against the band between arrival at the send time and at the
+    acknowledgement it does not, and a wheel locked later is still named within 0.5 s."""
+    from twin.faults.remote import _WheelResponse
+
+    j = kinematics.jacobian()
+    step, t_send, rtt, locked_at = np.array([0.25, 0.0, 0.0]), 0.105, 0.06, 1.0
+    for lock in (False, True):
+        naive, aware = RemoteMonitor(tau=0.03), RemoteMonitor(tau=0.03)
+        robot = _WheelResponse()  # the robot: the monitor's own wheel model, driven from the arrival
+        robot.pending.append((t_send + rtt, j @ step))
+        aware.command(t_send, t_send + rtt, step)
+        for k in range(75):  # readings at 50 Hz
+            t = 0.02 * k
+            rim = robot.run_to(t, aware).copy()
+            if lock and t >= locked_at:
+                rim[0] = 0.0
+            odo = np.linalg.solve(j, rim / aware._scale)
+            naive.update(t, step if t >= t_send + 0.5 * rtt else np.zeros(3), odo)
+            aware.update(t, None, odo, since=t - 0.02)
+        if not lock:
+            assert {d.wheel for d in naive.detections} >= {1, 3}  # the late ramp alone
+            assert aware.detections == [] and aware.peak < 0.5 * aware.threshold
+        else:
+            (d,) = aware.detections
+            assert d.wheel == 1 and d.t - locked_at <= 0.5

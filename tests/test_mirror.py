@@ -85,7 +85,8 @@ def test_mirror_same_vs_perturbed_served_twin(tmp_path):
     changes = [i for i in range(1, len(sent)) if np.any(sent[i] != sent[i - 1]) and np.any(sent[i])]
     tw_cmd = np.column_stack([twin["vx_cmd"], twin["vy_cmd"], twin["omega_cmd"]])
     prev = np.vstack([np.zeros((1, 3)), tw_cmd[:-1]])
-    tw_changes = [i for i in range(len(tw_cmd)) if np.any(tw_cmd[i] != prev[i])]
+    # (set points only, as above: the twin's rows end with the closing zero, as the robot's commands do)
+    tw_changes = [i for i in range(len(tw_cmd)) if np.any(tw_cmd[i] != prev[i]) and np.any(tw_cmd[i])]
     assert len(changes) == len(tw_changes) >= round(DURATION / 0.5) - 1  # about one per MPC step
     for i, j in zip(changes, tw_changes, strict=True):
         assert np.array_equal(sent[i], tw_cmd[j])
@@ -197,7 +198,23 @@ def test_mirror_detects_a_wheel_locked_on_the_served_robot(tmp_path):
     # answers before the mirror connects); the monitor names
     # wheel 1, confirmed within 0.5 s of the onset it estimates (3 consecutive readings at 20 Hz plus
     # the wheel's spin-down and a loaded machine's delays)
-    with served("--start", *map(str, PAPER_X0), "--fault", "locked:1@2") as srv:
+    # (the brake comes once the robot is under way: the mirror's own twin process starts before it connects,
+    # so a time on the server's clock would not say when in the run)
+    import requests
+
+    from twin.hardware import protocol
+
+    with served("--start", *map(str, PAPER_X0)) as srv:
+
+        def brake() -> None:
+            while True:
+                pose = requests.get(srv.url + protocol.TRUTH, timeout=2).json()["pose"]
+                if np.hypot(pose[0] - PAPER_X0[0], pose[1] - PAPER_X0[1]) > 0.3:
+                    break
+                time.sleep(0.02)
+            requests.post(srv.url + "/twin/fault", json={"kind": "locked", "wheel": 1}, timeout=2)
+
+        threading.Thread(target=brake, daemon=True).start()
         res = run_mirror(srv.url, _cfg(4.0), tmp_path / "locked", record=False)
     first = res.faults_detected[0]
     assert first.wheel == 1 and first.kind in ("locked", "free")  # no torques on the API: see remote.py

@@ -1,11 +1,12 @@
-"""``twin mirror --robot URL``: the control stack drives the robot at URL, an in-process twin mirrors it.
+"""``twin mirror --robot URL``: the control stack drives the robot at URL, a local twin mirrors it.
 
 The paper's closed loop (`twin.experiments`, the lemniscate by default) runs on the robot's odometry (the
-robot has no ground truth; the estimate is its odometry, with no injected error unless ``--noise``); the twin
-gets exactly the same commands at the same robot-clock times and runs open loop beside it. Writes one mirror
-run folder (layout: `twin.experiments.mirror`) with both runs, the raw odometry stream with receive times and
-round-trip times, and one rerun recording with twin and real side by side; then prints the twin-vs-real
-comparison (`twin compare` on the same folder gives it again, with figures).
+robot has no ground truth; the estimate is its odometry, with no injected error unless ``--noise``); the twin,
+in its own process, replays exactly the same commands at the same robot-clock times, open loop beside it
+(it may fall behind on a busy machine: the summary says by how much; the robot never waits on it). Writes
+one mirror run folder (layout: `twin.experiments.mirror`) with both runs, the raw odometry stream with
+receive times and round-trip times, and one rerun recording with twin and real side by side; then prints
+the twin-vs-real comparison (`twin compare` on the same folder gives it again, with figures).
 
 Try it on loopback: ``twin serve --port 8080 --wheel-radius-scale 1.05`` in one shell, then
 ``twin mirror --robot http://127.0.0.1:8080 --duration 10``.
@@ -36,7 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--profile",
         metavar="NAME|FILE",
-        help="the in-process twin's robot profile under --config (a named one such as 'lab', or a TOML "
+        help="the local twin's robot profile under --config (a named one such as 'lab', or a TOML "
         "file from twin calibrate)",
     )
     p.add_argument(
@@ -62,6 +63,7 @@ def _cm(v: Any) -> str:
 
 def run(args: argparse.Namespace) -> Summary:
     from twin.experiments.mirror import mirror_report, run_mirror
+    from twin.hardware.client import FAILSAFE_RETRY
 
     cli = {
         "reference.kind": args.trajectory,
@@ -99,6 +101,16 @@ def run(args: argparse.Namespace) -> Summary:
         f"omnidrive p50 {c_rtt['p50'] * 1e3:.1f} ms"
         + (f"; {result.counts['retries']} lost answers retried" if result.counts.get("retries") else ""),
     ]
+    lag, live = result.twin_lag, result.live
+    if lag:
+        behind = lag.get("max", 0.0) > 0.1
+        text = (f"  twin         replayed in its own process; lag behind the robot max "
+                f"{lag['max'] * 1e3:.0f} ms, {lag['final'] * 1e3:.0f} ms when the robot stopped")  # fmt: skip
+        if behind:
+            text += " (it fell behind and caught up after the run; the robot's commands never waited)"
+        if live.get("compared"):
+            text += f"; live odometry deviation max {_cm(live.get('max_deviation'))}"
+        lines.append(text)
     if result.fault is not None:
         f = result.fault
         lines.append(f"  LINK FAULT   {f.kind} at t = {f.time:.3f} s: {f.detail}")
@@ -111,7 +123,8 @@ def run(args: argparse.Namespace) -> Summary:
         lines.append("  stopped      the robot acknowledged the zero command")
     elif result.stop_confirmed is False:
         lines.append(
-            "  NOT STOPPED  the zero command never reached the robot: only its own watchdog (200 ms) stops it"
+            "  NOT STOPPED  the zero command never reached the robot (no acknowledgment in "
+            f"{FAILSAFE_RETRY:g} s of retries): only its own watchdog (200 ms) stops it"
         )
     for signal, c in result.comparison.items():
         label = "truth" if signal == "true" else "odometry"

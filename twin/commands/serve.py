@@ -5,17 +5,21 @@ served twin unchanged; see `twin.hardware.server` for the endpoints and the rule
 ``--profile NAME|FILE`` gives it a robot's parameters (per-wheel radius, friction, torque, the odometry
 model, the floor: a profile from ``twin calibrate`` or a named one such as ``lab``); the perturbation options
 act on top of it, so it can play a "different" real robot. ``--robots N`` serves N twins, one port each
-(``--port``, ``--port`` + 1, ...). Ctrl-C (or SIGTERM) stops it cleanly and prints how well the physics
-kept real time. ``--fault KIND[=VALUE]:WHEEL@T`` breaks a wheel T seconds after start, and
-``POST /twin/fault`` breaks, perturbs or heals one at run time (`twin.hardware.faults`). Binding anything
-but loopback prints a warning: anyone on that network can drive it.
+(``--port``, ``--port`` + 1, ...), each in its own process (its own interpreter and CPU time: one robot's
+clients cannot slow another's physics); a single robot is served in this process. Ctrl-C (or SIGTERM)
+stops it cleanly and prints how well the physics kept real time. ``--fault KIND[=VALUE]:WHEEL@T`` breaks a
+wheel T seconds after start, and ``POST /twin/fault`` breaks, perturbs or heals one at run time
+(`twin.hardware.faults`). Binding anything but loopback prints a warning: anyone on that network can
+drive it.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -25,7 +29,7 @@ from typing import Any
 from twin._validate import in_range
 from twin.cli import Summary
 from twin.errors import ConfigError
-from twin.hardware.server import ROUTES, TIME_FACTOR_RANGE, TWIN_ROUTES, TwinServer
+from twin.hardware.server import ROUTES, TIME_FACTOR_RANGE, TWIN_ROUTES, RealTimeStats, TwinServer
 from twin.params import ROBOTINO4, RobotParams
 from twin.sim import Perturbation
 
@@ -163,6 +167,8 @@ def run(args: argparse.Namespace) -> Summary:
             file=sys.stderr,
             flush=True,
         )
+    if args.robots > 1:
+        return _serve_processes(args, out, duration)
     servers: list[TwinServer] = []
     try:
         for i in range(args.robots):
@@ -252,3 +258,117 @@ def run(args: argparse.Namespace) -> Summary:
         ]
     )
     return Summary(text, data)
+
+
+ROBOT_START_TIMEOUT = 120.0
+"""Seconds a robot's process may take to import and listen (a loaded machine)."""
+
+
+def _child_argv(args: argparse.Namespace, port: int, duration: float | None) -> list[str]:
+    """``twin serve`` options of one robot's process: the parent's, one robot on ``port``."""
+    argv = [sys.executable, "-m", "twin.cli", "serve", "--json", "--robots", "1", "--host", args.host,
+            "--port", str(port), "--time-factor", repr(float(args.time_factor)),
+            "--wheel-radius-scale", repr(float(args.wheel_radius_scale)),
+            "--start", *(repr(float(v)) for v in args.start)]  # fmt: skip
+    for opt, v in (("--profile", args.profile), ("--world", args.world),
+                   ("--floor-friction", args.floor_friction), ("--roller-friction", args.roller_friction),
+                   ("--duration", duration)):  # fmt: skip
+        if v is not None:
+            argv += [opt, v if isinstance(v, str) else repr(float(v))]
+    for f in getattr(args, "fault", []) or []:
+        argv += ["--fault", f]
+    if args.laser:
+        argv.append("--laser")
+    return argv
+
+
+def _serve_processes(args: argparse.Namespace, out: Any, duration: float | None) -> Summary:
+    """``--robots N``: one ``twin serve`` process per robot (separate worlds, one port each); this process
+    starts them, prints their URLs, stops them together (Ctrl-C, SIGTERM or ``--duration``) and sums up
+    their summaries."""
+    procs: list[subprocess.Popen] = []
+    urls: list[str] = []
+
+    def _terminate(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    interrupted = False
+    errors: list[str] = []
+    try:
+        try:
+            for i in range(args.robots):
+                port = args.port + i if args.port else 0
+                procs.append(subprocess.Popen(_child_argv(args, port, duration), stdin=subprocess.DEVNULL,
+                                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+            for i, proc in enumerate(procs):  # fmt: skip
+                urls.append(_child_url(proc, i))
+            for i, proc in enumerate(procs):
+                threading.Thread(target=_drain, args=(proc.stderr, errors, i), daemon=True).start()
+            print(f"twin serve: serving {args.robots} twins, each in its own process, on {', '.join(urls)} "
+                  "(Ctrl-C to stop)", file=out, flush=True)  # fmt: skip
+            while any(p.poll() is None for p in procs):
+                time.sleep(0.1)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.send_signal(signal.SIGTERM)
+        summaries = []
+        for i, p in enumerate(procs):
+            try:
+                text, _ = p.communicate(timeout=30)
+                summaries.append(json.loads(text))
+            except (subprocess.TimeoutExpired, json.JSONDecodeError, ValueError):
+                p.kill()
+                p.communicate()
+                why = " ".join(errors[-3:]) or f"exit code {p.returncode}"
+                raise ConfigError(f"robot {i}'s process ended without a summary: {why}") from None
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    stat_keys = RealTimeStats.__dataclass_fields__
+    robots = [{k: v for k, v in d.items() if k in stat_keys} for d in summaries]
+    first = summaries[0]
+    data = {**first, "url": urls[0], "urls": urls, "interrupted": interrupted, "robots": robots,
+            "processes": [p.pid for p in procs]}  # fmt: skip
+    lines = [f"twin serve: {args.robots} twins stopped, each served from its own process"]
+    for i, (u, r) in enumerate(zip(urls, robots, strict=True)):
+        lines.append(
+            f"  robot {i} {u}: {r['wall_time']:.2f} s wall, {r['sim_time']:.2f} s simulated; lag p99 "
+            f"{r['lag_p99'] * 1e3:.2f} ms, max {r['max_lag'] * 1e3:.2f} ms, {r['late_steps']} late steps; "
+            f"{r['requests']} requests, {r['commands']} commands, {r['watchdog_stops']} watchdog stops"
+        )
+    return Summary("\n".join(lines), data)
+
+
+def _child_url(proc: subprocess.Popen, i: int) -> str:
+    """The URL a robot's process prints when it listens."""
+    deadline = time.monotonic() + ROBOT_START_TIMEOUT
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        if " on http://" in line:
+            return line.split(" on ")[1].split()[0].rstrip(",")
+        if "WARNING" not in line and line.strip():  # (this process printed the warning already)
+            raise ConfigError(f"robot {i}'s process: {line.strip()}")
+    proc.wait(timeout=5)
+    try:  # with --json the process says why on stdout
+        why = json.loads(proc.stdout.read())["error"]
+    except (ValueError, KeyError, TypeError):
+        why = f"exit code {proc.returncode}"
+    raise ConfigError(f"robot {i}'s process did not start: {why}")
+
+
+def _drain(stream: Any, errors: list[str], i: int) -> None:
+    for line in stream:
+        if line.strip():
+            errors.append(f"robot {i}: {line.strip()}")

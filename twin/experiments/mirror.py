@@ -1,10 +1,18 @@
-"""Mirror runs: the control stack drives the robot at a URL while an in-process twin gets the same commands.
+"""Mirror runs: the control stack drives the robot at a URL while a local twin replays the same commands.
 
 `MirroredRobot` is a `twin.robot.Robot` made of two: a `RobotinoClient` (the robot, in real time) and a
-`twin.plants.TwinRobot` (the twin, simulated). The control stack (`twin.experiments.run_experiment`) closes
-its loop on the *robot's* odometry; every command it sends goes to the robot and, at the same time on the
-robot's clock (to the twin's 10 ms control period), to the twin, which runs open loop beside it. So the two
-differ only by what differs between them: physics, parameters, timing.
+`TwinReplay` (the twin, a `twin.plants.TwinRobot` simulated in its own process). The control stack
+(`twin.experiments.run_experiment`) closes its loop on the *robot's* odometry; every command it sends goes
+to the robot and, time-stamped on the robot's clock, into the twin's queue; the twin replays the stream in
+its process (each command at its time, to the twin's 10 ms control period), open loop beside the robot. So
+the two differ only by what differs between them: physics, parameters, timing.
+
+The loop that reads the robot and commands it never waits on the twin, the recorder or the viewer: the
+twin is another process (no shared interpreter lock), the streams are written by a writer thread and the
+recording is made after the run. A twin that cannot keep up falls behind (`MirrorResult.twin_lag`: how far
+its clock trailed the robot's) and catches up after the run; the comparison is time-aligned (the twin's
+rows carry the robot-clock times of the commands they replay), live (`MirrorResult.live`: the robot's
+odometry against the twin's at the twin's time) and afterwards (`twin compare`).
 
 A mirror run folder (see `mirror`):
 
@@ -37,12 +45,14 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import multiprocessing as mp
+import queue
 import random
 import signal
 import threading
 import time
 from collections import deque
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -82,6 +92,9 @@ TRUTH_COLUMNS = ["t", "x_true", "y_true", "theta_true", "sim_time", "seq"]
 
 
 _compose = protocol.rebase
+
+RECENT = 3000
+"""Robot odometry readings kept for the live comparison with a trailing twin (60 s at 50 Hz)."""
 
 RESERVOIR = 20000
 """Round-trip times kept for the percentiles of a run (a uniform sample of all of them)."""
@@ -208,24 +221,246 @@ class TruthTracker:
             self._pending.clear()
         return out
 
+REPLAY_START_TIMEOUT = 120.0
+"""Seconds the twin's process may take to start (import, build the model) on a loaded machine."""
+REPLAY_FINISH_TIMEOUT = 600.0
+"""Seconds the twin's process may take, after the run, to replay what it has not yet (a slow twin)."""
+
+
+def _replay_main(cfg: Any, perturbation: Any, out: Path | None, inbox: Any, outbox: Any, shared: Any,
+                 step_hook: Callable[[], None] | None) -> None:  # fmt: skip
+    """The twin's process: replay ("reset", pose), ("cmd", t, twist), ("to", t), ("finish", t) messages;
+    publish (twin time, odometry x, y, theta) in ``shared`` after every step."""
+    try:
+        twin = make_twin(cfg, perturbation)
+        writer = RunWriter(Path(out) / "twin", list(TWIN_COLUMNS)) if out is not None else None
+    except Exception as e:  # say why, do not hang the parent
+        outbox.put(("error", f"{type(e).__name__}: {e}"))
+        return
+    dt = float(twin.plant.control_period)
+    cmd = np.zeros(3)
+    rows = 0
+
+    def record() -> None:
+        nonlocal rows
+        rows += 1
+        if writer is not None:
+            writer.write(_twin_row(twin, cmd))
+
+    def publish() -> None:
+        o = twin.plant.odometry()
+        shared[:] = [twin.time(), o.x, o.y, o.theta]
+
+    def catch_up(t: float) -> None:
+        # the twin steps in 10 ms periods; a command lands on the period boundary nearest its send time
+        # (a row at t holds the state at t and the command applied from t, as in the control stack's log)
+        while twin.time() + 0.5 * dt <= t:
+            record()
+            twin.advance(dt)
+            if step_hook is not None:
+                step_hook()
+            publish()
+
+    outbox.put(("ready",))
+    while True:
+        msg = inbox.get()
+        kind = msg[0]
+        if kind == "reset":
+            twin.reset(tuple(msg[1]))
+            cmd = np.zeros(3)
+            publish()
+        elif kind == "cmd":
+            catch_up(msg[1])
+            cmd = np.asarray(msg[2], dtype=float)
+            twin.command(cmd)
+        elif kind == "to":
+            catch_up(msg[1])
+        elif kind == "finish":
+            catch_up(msg[1])
+            record()
+            if writer is not None:
+                writer.close()
+            outbox.put(("done", rows))
+            return
+
+
+def _twin_row(twin: Any, cmd: np.ndarray) -> dict[str, float]:
+    plant = twin.plant
+    p, o = plant.pose(), plant.odometry()
+    row = {"t": twin.time(), "x_true": p.x, "y_true": p.y, "theta_true": p.theta,
+           "x_odom": o.x, "y_odom": o.y, "theta_odom": o.theta,
+           "vx_cmd": cmd[0], "vy_cmd": cmd[1], "omega_cmd": cmd[2]}  # fmt: skip
+    ref, meas, ang = twin.wheel_reference(), plant.wheel_speeds(), plant.wheel_angles()
+    for i in range(3):
+        row[f"w{i + 1}_ref"] = float(ref[i])
+        row[f"w{i + 1}_meas"] = float(meas[i])
+        row[f"wheel{i + 1}_angle"] = float(ang[i])
+    return row
+
+
+class TwinReplay:
+    """The mirror's twin in its own process (its own interpreter: it cannot slow the command loop), fed
+    the time-stamped command stream through a queue that never blocks the sender.
+
+    Args:
+        cfg: The run's `twin.experiments.ExperimentConfig` (the twin is `make_twin` of it).
+        perturbation: Departures of the twin from ``cfg.robot`` (`twin.sim.Perturbation`).
+        out: Mirror run folder (the twin writes ``twin/timeseries.csv`` there), None: no file.
+        step_hook: Called in the twin's process after every 10 ms step (e.g. to slow it down in a test);
+            must be picklable.
+    """
+
+    control_period = TWIN_PERIOD
+
+    def __init__(self, cfg: Any, perturbation: Any = None, out: Path | None = None,
+                 step_hook: Callable[[], None] | None = None) -> None:  # fmt: skip
+        ctx = mp.get_context("spawn")  # no fork of a process with threads and a MuJoCo model
+        self._inbox = ctx.Queue()
+        self._outbox = ctx.Queue()
+        self._shared = ctx.Array("d", 4, lock=False)
+        self._proc = ctx.Process(
+            target=_replay_main,
+            args=(cfg, perturbation, out, self._inbox, self._outbox, self._shared, step_hook),
+            name="twin-replay",
+            daemon=True,
+        )
+        self._proc.start()
+        self._t = 0.0
+        self.max_lag = 0.0
+        self.rows = 0
+
+    def wait_ready(self, timeout: float = REPLAY_START_TIMEOUT) -> None:
+        """Block until the twin's process has built its model; raises ConfigError if it failed."""
+        end = time.monotonic() + timeout
+        while True:
+            try:
+                msg = self._outbox.get(timeout=0.2)
+                break
+            except queue.Empty:
+                if not self._proc.is_alive():
+                    raise ConfigError(
+                        f"the mirror's twin process ended at start-up (exit code {self._proc.exitcode})"
+                    ) from None
+                if time.monotonic() > end:
+                    self.close()
+                    raise ConfigError(f"the mirror's twin did not start within {timeout:g} s") from None
+        if msg[0] != "ready":
+            self.close()
+            raise ConfigError(f"the mirror's twin failed to start: {msg[1]}")
+
+    def reset(self, pose: tuple[float, float, float]) -> None:
+        self._t = 0.0
+        self._shared[0] = 0.0
+        self._inbox.put(("reset", tuple(float(v) for v in pose)))
+
+    def command(self, t: float, twist: np.ndarray) -> None:
+        """The twist [m/s, m/s, rad/s] in force from robot time ``t`` [s]."""
+        self._t = max(self._t, t)
+        self._inbox.put(("cmd", float(t), tuple(float(v) for v in twist)))
+        self._note_lag()
+
+    def advance_to(self, t: float) -> None:
+        """The robot's clock has reached ``t`` [s]."""
+        self._t = max(self._t, t)
+        self._inbox.put(("to", float(t)))
+        self._note_lag()
+
+    def time(self) -> float:
+        """The twin's clock [s] (robot time it has replayed up to)."""
+        return float(self._shared[0])
+
+    def state(self) -> tuple[float, np.ndarray]:
+        """(twin time [s], twin odometry pose [m, m, rad]) as last published (read without a lock: a pose
+        torn by a concurrent write is at most one step off)."""
+        v = list(self._shared)
+        return v[0], np.array(v[1:4])
+
+    def lag(self) -> float:
+        """How far the twin trails the robot's clock as last told, in [s]."""
+        return max(0.0, self._t - self.time())
+
+    def _note_lag(self) -> None:
+        self.max_lag = max(self.max_lag, self.lag())
+
+    def finish(self, t: float, timeout: float = REPLAY_FINISH_TIMEOUT) -> int:
+        """Replay up to ``t`` [s], write the last row, close the file; returns the twin's rows (-1 when it
+        did not finish within ``timeout`` [s])."""
+        self._t = max(self._t, t)
+        self._note_lag()
+        self._inbox.put(("finish", float(t)))
+        self.rows = -1
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                msg = self._outbox.get(timeout=0.2)
+            except queue.Empty:
+                if not self._proc.is_alive():
+                    break
+                continue
+            if msg[0] == "done":
+                self.rows = int(msg[1])
+                break
+        self.close()
+        return self.rows
+
+    def close(self) -> None:
+        self._proc.join(timeout=5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(timeout=5.0)
+
+
+
+class _Streams:
+    """The mirror's streams written to disk by a thread of their own, so the command loop never waits on
+    the disk: ``put(name, row)`` queues a row; `close` writes what is queued and closes the files."""
+
+    def __init__(self, folders: dict[str, tuple[Path, list[str]]]) -> None:
+        self._folders = folders
+        self._queue: queue.SimpleQueue[tuple[str, dict[str, float]] | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name="mirror-writer", daemon=True)
+        self._thread.start()
+
+    def put(self, name: str, row: dict[str, float]) -> None:
+        if name in self._folders:
+            self._queue.put((name, row))
+
+    def _run(self) -> None:
+        writers: dict[str, RunWriter] = {}
+        try:
+            while (item := self._queue.get()) is not None:
+                name, row = item
+                w = writers.get(name)
+                if w is None:
+                    folder, columns = self._folders[name]
+                    w = writers[name] = RunWriter(folder, columns)
+                w.write(row)
+        finally:
+            for w in writers.values():
+                w.close()
+
+    def close(self) -> None:
+        self._queue.put(None)
+        self._thread.join()
+
 
 class MirroredRobot:
     """The robot at the client's URL with the twin shadowing it, behind one `twin.robot.Robot` face.
 
     Args:
         client: A connected `RobotinoClient` (the robot).
-        twin: The in-process twin (a `twin.plants.TwinRobot` on a `twin.sim.Twin` stepping every 10 ms).
-        out: Mirror run folder for ``real/odometry``, ``real/commands``, ``real/truth`` and ``twin``
-            (None: keep in memory only).
+        twin: The twin (a `TwinReplay`, ready), replaying every command at its robot-clock time.
+        out: Mirror run folder for ``real/odometry``, ``real/commands`` and ``real/truth`` (None: no
+            files).
         tracker: Ground truth of the robot if it offers one.
     """
 
-    def __init__(self, client: RobotinoClient, twin: Any, out: Path | None = None,
+    def __init__(self, client: RobotinoClient, twin: TwinReplay, out: Path | None = None,
                  tracker: TruthTracker | None = None) -> None:  # fmt: skip
         self.client = client
         self.twin = twin
         self.tracker = tracker
-        self.dt = float(twin.plant.control_period)
+        self.dt = float(twin.control_period)
         self._origin = np.zeros(3)
         self._base = client.odometry().as_array()
         self._truth_base: np.ndarray | None = None
@@ -234,17 +469,25 @@ class MirroredRobot:
         self.commands: deque[tuple[float, np.ndarray]] = deque(maxlen=1000)
         self.monitor = RemoteMonitor(tau=SERVED_TAU)
         """The fault monitor on what the REST API offers (`twin.faults.remote`), fed every reading."""
-        self._writers: dict[str, RunWriter] = {}
         self._counts = {"odometry": 0, "commands": 0, "truth": 0, "failsafe_zeros": 0}
         self._acked: deque[tuple[float, float]] = deque()
         """Acknowledged commands (client ack time, send time) [s], oldest still needed first."""
+        self._sent_upto = -math.inf
+        """Client send time [s] of the latest omnidrive request recorded."""
+        self._unjudged: deque[Any] = deque()
+        """Odometry readings the fault monitor has not judged yet (a command sent before them in flight)."""
         self.odometry_rtt = RttStats()
         self.command_rtt = RttStats()
+        self._recent: deque[tuple[float, np.ndarray]] = deque(maxlen=RECENT)
+        """The robot's odometry (run time [s], pose in the run frame) for the live comparison."""
+        self.live = {"max_deviation": 0.0, "deviation": math.nan, "compared": 0}
+        """Robot vs twin odometry at the twin's time, as the run goes [m]."""
+        folders: dict[str, tuple[Path, list[str]]] = {}
         if out is not None:
-            self._writers["twin"] = RunWriter(Path(out) / "twin", list(TWIN_COLUMNS))
-            self._writers["odometry"] = RunWriter(Path(out) / "real" / "odometry", ODOMETRY_COLUMNS)
-            self._writers["commands"] = RunWriter(Path(out) / "real" / "commands", COMMAND_COLUMNS)
-        self._out = Path(out) if out is not None else None
+            folders = {"odometry": (Path(out) / "real" / "odometry", ODOMETRY_COLUMNS),
+                       "commands": (Path(out) / "real" / "commands", COMMAND_COLUMNS),
+                       "truth": (Path(out) / "real" / "truth", TRUTH_COLUMNS)}  # fmt: skip
+        self._streams = _Streams(folders)
 
     capabilities: frozenset[str] = frozenset({"odometry"})
 
@@ -266,19 +509,22 @@ class MirroredRobot:
         self.client.restart_cadence()
 
     def command(self, twist: np.ndarray) -> None:
-        """Send ``twist`` [m/s, m/s, rad/s] to the robot and, at the same robot-clock time, to the twin."""
+        """Send ``twist`` [m/s, m/s, rad/s] to the robot and, time-stamped on the robot's clock, to the twin's
+        queue (it never waits on the twin)."""
         self.client.command(twist)
         t = self.time()
-        self._catch_up(t)
         self._cmd = np.asarray(twist, dtype=float).copy()
-        self.twin.command(self._cmd)
+        self.twin.command(t, self._cmd)
         self.commands.append((t, self._cmd.copy()))
         self._drain()
+        self._compare_live()
 
     def advance(self, duration: float) -> None:
-        """Let ``duration`` [s] pass on the robot (real time); the twin follows on the next call."""
+        """Let ``duration`` [s] pass on the robot (real time); the twin is told the robot's clock."""
         self.client.advance(duration)
-        self._catch_up(self.time())
+        self.twin.advance_to(self.time())
+        self._drain()
+        self._compare_live()
 
     def odometry(self) -> Pose2D:
         """The robot's odometry as received, in the run frame."""
@@ -289,11 +535,16 @@ class MirroredRobot:
         """Robot clock since `reset` in [s]."""
         return self.client.time() - self._t0
 
+    @property
+    def start(self) -> float:
+        """Client time [s] of the run's time 0 (the last `reset`)."""
+        return self._t0
+
     def stop(self) -> None:
         """Zero to both (never raises)."""
         self.client.stop()
         try:
-            self.twin.stop()
+            self.twin.command(self.time(), np.zeros(3))
         except Exception:
             pass
 
@@ -319,43 +570,30 @@ class MirroredRobot:
         return Pose2D(*_compose(self._origin, self._truth_base, s.pose).tolist())
 
     def finish(self) -> dict[str, int]:
-        """Bring the twin up to the robot's clock, write what is left (the client's closing zeros
-        included, so call it after ``client.close()``) and close the files."""
-        self._catch_up(self.time())
-        self._record_twin()
-        self._drain()
-        for w in self._writers.values():
-            w.close()
-        return dict(self._counts)
+        """Write what is left (the client's closing zeros included, so call it after ``client.close()``),
+        let the twin replay up to the robot's clock (it may trail: a slow twin) and close the files."""
+        self._drain(final=True)
+        try:
+            rows = self.twin.finish(self.time())
+        except KeyboardInterrupt:  # the robot is already stopped: only the twin's tail is lost
+            self.twin.close()
+            rows = -1
+        finally:
+            self._streams.close()
+        return {**self._counts, "twin": rows}
 
-    def _catch_up(self, t: float) -> None:
-        # the twin steps in 10 ms periods; a command lands on the period boundary nearest its send time
-        # (a row at t holds the state at t and the command applied from t, as in the control stack's log)
-        while self.twin.time() + 0.5 * self.dt <= t:
-            self._record_twin()
-            self.twin.advance(self.dt)
-
-    def _record_twin(self) -> None:
-        plant = self.twin.plant
-        p, o = plant.pose(), plant.odometry()
-        row = {"t": self.twin.time(), "x_true": p.x, "y_true": p.y, "theta_true": p.theta,
-               "x_odom": o.x, "y_odom": o.y, "theta_odom": o.theta,
-               "vx_cmd": self._cmd[0], "vy_cmd": self._cmd[1], "omega_cmd": self._cmd[2]}  # fmt: skip
-        ref, meas, ang = self.twin.wheel_reference(), plant.wheel_speeds(), plant.wheel_angles()
-        for i in range(3):
-            row[f"w{i + 1}_ref"] = float(ref[i])
-            row[f"w{i + 1}_meas"] = float(meas[i])
-            row[f"wheel{i + 1}_angle"] = float(ang[i])
-        if "twin" in self._writers:
-            self._writers["twin"].write(row)
-
-    def _command_at(self, t: float) -> np.ndarray:
-        """The twist command in effect at run time ``t`` [s] (zero before the first)."""
-        cmd = np.zeros(3)
-        for tc, c in reversed(self.commands):
-            if tc <= t:
-                return c
-        return cmd
+    def _compare_live(self) -> None:
+        t_tw, pose = self.twin.state()
+        recent = self._recent
+        while len(recent) > 1 and recent[1][0] <= t_tw:
+            recent.popleft()
+        if not recent or recent[0][0] > t_tw or (len(recent) == 1 and t_tw - recent[0][0] > 0.1):
+            return
+        d = float(math.hypot(*(recent[0][1][:2] - pose[:2])))
+        live = self.live
+        live["deviation"] = d
+        live["max_deviation"] = max(live["max_deviation"], d)
+        live["compared"] += 1
 
     def _reflects_since(self, t_send: float) -> float | None:
         """Run time [s] of the oldest command a reading requested at client time ``t_send`` may reflect:
@@ -367,44 +605,47 @@ class MirroredRobot:
             return None
         return acked[0][1] - self._t0
 
-    def _drain(self) -> None:
-        wc = self._writers.get("commands")
+    def _drain(self, final: bool = False) -> None:
+        put = self._streams.put
         for c in self.client.drain_commands():
             self._counts["commands"] += 1
             self._counts["failsafe_zeros"] += c.kind == "failsafe"
             if c.ok:
                 self.command_rtt.add(c.rtt)
                 self._acked.append((c.t_send + c.rtt, c.t_send))
-            if wc is not None:
-                wc.write({"t": c.t_send - self._t0, "rtt": c.rtt, "vx_cmd": c.twist[0], "vy_cmd": c.twist[1],
-                          "omega_cmd": c.twist[2], "ok": float(c.ok),
-                          "failsafe": float(c.kind == "failsafe")})  # fmt: skip
-        w = self._writers.get("odometry")
+                # it reached the robot somewhere in its round trip (a loaded host or robot: anywhere)
+                self.monitor.command(c.t_send - self._t0, c.t_send + c.rtt - self._t0, c.twist)
+            self._sent_upto = max(self._sent_upto, c.t_send)
+            put("commands", {"t": c.t_send - self._t0, "rtt": c.rtt, "vx_cmd": c.twist[0],
+                             "vy_cmd": c.twist[1], "omega_cmd": c.twist[2], "ok": float(c.ok),
+                             "failsafe": float(c.kind == "failsafe")})  # fmt: skip
+        waiting = self._unjudged
         for s in self.client.drain_samples():
+            waiting.append(s)
             self._counts["odometry"] += 1
             self.odometry_rtt.add(s.rtt)
             t = s.t_recv - self._t0
-            self.monitor.update(t, self._command_at(t), s.twist, since=self._reflects_since(s.t_send))
-            if w is None:
-                continue
             p = _compose(self._origin, self._base, s.pose.as_array())
-            w.write({"t": s.t_recv - self._t0, "t_send": s.t_send - self._t0, "rtt": s.rtt, "seq": s.seq,
-                     "x_odom": p[0], "y_odom": p[1], "theta_odom": p[2],
-                     "vx_odom": s.twist[0], "vy_odom": s.twist[1], "omega_odom": s.twist[2],
-                     "x_raw": s.raw.x, "y_raw": s.raw.y, "rot_raw": s.raw.rot})  # fmt: skip
+            self._recent.append((0.5 * (s.t_send + s.t_recv) - self._t0, p))
+            put("odometry", {"t": t, "t_send": s.t_send - self._t0, "rtt": s.rtt, "seq": s.seq,
+                             "x_odom": p[0], "y_odom": p[1], "theta_odom": p[2],
+                             "vx_odom": s.twist[0], "vy_odom": s.twist[1], "omega_odom": s.twist[2],
+                             "x_raw": s.raw.x, "y_raw": s.raw.y, "rot_raw": s.raw.rot})  # fmt: skip
+        # a reading is judged once every command sent before it arrived is known (the client sends one at
+        # a time, so a later send time says so): a command still in flight may already drive the robot
+        while waiting and (final or waiting[0].t_recv <= self._sent_upto):
+            r = waiting.popleft()
+            self.monitor.update(r.t_recv - self._t0, None, r.twist, since=self._reflects_since(r.t_send))
         if self.tracker is None:
             return
         truth = self.tracker.drain()
-        if self._truth_base is None or self._out is None:
+        if self._truth_base is None:
             return
-        wt = self._writers.get("truth")
-        if wt is None:
-            wt = self._writers["truth"] = RunWriter(self._out / "real" / "truth", TRUTH_COLUMNS)
         for ts in truth:
             self._counts["truth"] += 1
             p = _compose(self._origin, self._truth_base, ts.pose)
-            wt.write({"t": ts.t_recv - self._t0, "x_true": p[0], "y_true": p[1], "theta_true": p[2],
-                      "sim_time": ts.sim_time, "seq": ts.seq})  # fmt: skip
+            put("truth", {"t": ts.t_recv - self._t0, "x_true": p[0], "y_true": p[1], "theta_true": p[2],
+                          "sim_time": ts.sim_time, "seq": ts.seq})  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -426,6 +667,14 @@ class MirrorResult:
         stop_confirmed: The robot acknowledged the closing zero command (False: it never arrived; only
             the robot's watchdog stopped it).
         faults_detected: What the REST-only fault monitor confirmed (`twin.faults.remote.RemoteMonitor`).
+        twin_lag: How far the twin's replay trailed the robot's clock [s]: ``max`` during the run and
+            ``final`` when the robot stopped (it then replayed the rest); the robot never waited on it.
+        live: The live comparison: robot vs twin odometry at the twin's time [m] (``max_deviation``,
+            ``deviation`` at the end, ``compared`` instants).
+        epoch: ``time.monotonic()`` at client time 0 (the clock of ``fault.time``); the run's time 0 is
+            ``start`` [s] later on that clock.
+        start: Client time of the run's start in [s].
+        closest_call: How near the motion check came to an alarm (largest miss / accepted; > 1 alarms).
     """
 
     run_dir: Path
@@ -441,6 +690,11 @@ class MirrorResult:
     recording: Path | None
     stop_confirmed: bool | None = None
     faults_detected: list[Any] = field(default_factory=list)
+    twin_lag: dict[str, float] = field(default_factory=dict)
+    live: dict[str, float] = field(default_factory=dict)
+    epoch: float = math.nan
+    start: float = math.nan
+    closest_call: float = 0.0
 
 
 @contextlib.contextmanager
@@ -500,6 +754,7 @@ def run_mirror(
     twin_perturbation: Any = None,
     record: bool = True,
     show_progress: bool = False,
+    twin_step_hook: Callable[[], None] | None = None,
 ) -> MirrorResult:
     """Run the control stack ``cfg`` (a `twin.experiments.ExperimentConfig`, estimator.source = odometry)
     against the robot at
@@ -507,15 +762,21 @@ def run_mirror(
 
     A link fault ends the run early (the client has already stopped the robot); Ctrl-C and SIGTERM too.
     In every case the robot is sent zero (recorded, with whether it was acknowledged), everything recorded
-    so far is kept and the outputs are still written.
+    so far is kept and the outputs are still written. The twin replays the commands in its own process
+    (`TwinReplay`; ``twin_step_hook`` is called there after every 10 ms step).
     """
     run_dir = Path(out)
     run_dir.mkdir(parents=True, exist_ok=True)
-    twin = make_twin(cfg, twin_perturbation)
+    twin = TwinReplay(cfg, twin_perturbation, run_dir, twin_step_hook)
+    twin.wait_ready()  # before the robot is touched: the twin's start-up is no lag
     fault = None
     interrupted = False
     with sigterm_as_interrupt():
-        client = RobotinoClient(url, sid=sid).connect()
+        try:
+            client = RobotinoClient(url, sid=sid).connect()
+        except BaseException:
+            twin.close()
+            raise
         tracker: TruthTracker | None = None
         try:
             tracker = TruthTracker(client)
@@ -539,8 +800,11 @@ def run_mirror(
         with _interrupts_deferred():
             duration = mirrored.time()
             mirrored.stop()
-            counts = mirrored.finish()
-            counts["retries"] = client.counts["retries"]
+            final_lag = twin.lag()
+        counts = mirrored.finish()  # waits for a trailing twin: Ctrl-C cuts that short (robot stopped)
+        counts["retries"] = client.counts["retries"]
+        counts["overdue"] = client.counts["overdue"]
+    closest_call = client.closest_call
     odo_rtt = mirrored.odometry_rtt.as_dict()
     cmd_rtt = mirrored.command_rtt.as_dict()
     stop_confirmed = client.stop_confirmed
@@ -574,6 +838,11 @@ def run_mirror(
         recording=recording,
         stop_confirmed=stop_confirmed,
         faults_detected=list(mirrored.monitor.detections),
+        twin_lag={"max": twin.max_lag, "final": final_lag},
+        live=dict(mirrored.live),
+        epoch=client.epoch,
+        start=mirrored.start,
+        closest_call=closest_call,
     )
     (run_dir / "mirror.json").write_text(json.dumps(jsonable(mirror_report(result, url)), indent=2) + "\n")
     return result
@@ -590,12 +859,16 @@ def mirror_report(result: MirrorResult, url: str) -> dict[str, Any]:
         if f is None
         else {"kind": f.kind, "time": f.time, "detail": f.detail, "endpoint": f.endpoint},
         "interrupted": result.interrupted,
+        "run_start": result.start,
+        "closest_call": result.closest_call,
         "stop_confirmed": result.stop_confirmed,
         "faults_detected": [d.as_dict() for d in result.faults_detected],
         "truth_available": result.truth_available,
         "comparison": result.comparison,
         "odometry_rtt": result.odometry_rtt,
         "command_rtt": result.command_rtt,
+        "twin_lag": result.twin_lag,
+        "live": result.live,
         "counts": result.counts,
         "mse_real": result.loop_summary.get("mse"),
         "mse_real_odometry": result.loop_summary.get("mse_odometry"),
@@ -605,6 +878,6 @@ def mirror_report(result: MirrorResult, url: str) -> dict[str, Any]:
             "real/odometry": "every odometry reading as received (t = receive time, t_send, rtt, seq, pose)",
             "real/commands": "every omnidrive request (t = send time, rtt, twist, ok)",
             "real/truth": "the robot's ground truth as received, if it offers one",
-            "twin": "the in-process twin every 10 ms under the same commands",
+            "twin": "the twin (own process) every 10 ms under the same commands at their robot-clock times",
         },
     }

@@ -12,7 +12,9 @@ first order with time constant ``tau`` [s] (the wheel PID + motor; `TAU` from fa
 twin); u_odo is the odometry's twist; s = r / r_odo corrects the odometry's assumed wheel radius (0.060 m
 against the 0.0625 m envelope the commands use). A wheel that does not follow its command (locked, free,
 stuck encoder) shows in its own r_i (over a link with delays, J_i ū is the nearest of its values between
-the oldest command the reading may reflect and now: a late command or reading is not a fault); ``|r_i| >
+the oldest command the reading may reflect and now, each value the band between the responses to every
+command taken at its send time and at its acknowledgement (`RemoteMonitor.command`): a late command or
+reading is not a fault); ``|r_i| >
 threshold + rel · |J_i ū|`` on ``confirm`` consecutive samples confirms it. Kind: with a gyro,
 ``encoder_stuck`` when the gyro sees the wheel turn as commanded while the odometry does not (the same
 ratio ρ as `twin.faults.diagnosis`); else ``locked`` when the odometry sees the wheel at rest (<
@@ -62,6 +64,42 @@ STILL_RIM = 0.01
 """[m/s] the odometry sees a wheel at rest below this rim speed."""
 
 
+class _WheelResponse:
+    """The wheel loop's response (ramp, then first order) to a command stream, each command from its time."""
+
+    def __init__(self) -> None:
+        self.t: float | None = None
+        self.target = np.zeros(3)  # the commanded rim speeds [m/s]
+        self.rim = np.zeros(3)  # the ramped set point [m/s]
+        self.u = np.zeros(3)  # the lagged rim speeds [m/s]
+        self.pending: deque[tuple[float, np.ndarray]] = deque()
+
+    def run_to(self, t: float, m: RemoteMonitor) -> np.ndarray:
+        """Integrate through the commands due by ``t`` [s]; returns the rim speeds at ``t`` [m/s]."""
+        if self.t is None:
+            self.t = min(t, self.pending[0][0]) if self.pending else t
+        while self.pending and self.pending[0][0] <= t:
+            tc, target = self.pending.popleft()
+            self._advance(tc, m)
+            self.target = target
+        self._advance(t, m)
+        return self.u
+
+    def _advance(self, t: float, m: RemoteMonitor) -> None:
+        assert self.t is not None
+        dt = max(0.0, t - self.t)
+        self.t = max(self.t, t)
+        target = self.target
+        if m.ramp is not None:  # the motor controller's ramp, the three wheels scaled together
+            d = target - self.rim
+            big = float(np.max(np.abs(d)))
+            dv = m.ramp * m.params.wheel_radius * dt
+            target = self.rim + (d if big <= dv else d * (dv / big))
+        self.rim = target
+        a = math.exp(-dt / m.tau) if m.tau > 0 else 0.0
+        self.u = target + (self.u - target) * a
+
+
 @dataclass
 class RemoteMonitor:
     """Wheel-fault monitor on commanded twist, odometry and (optionally) gyro (module docstring).
@@ -89,8 +127,8 @@ class RemoteMonitor:
     def reset(self) -> None:
         """Forget everything."""
         self._t: float | None = None
-        self._u = np.zeros(3)
-        self._rim = np.zeros(3)  # the ramped rim-speed command [m/s]
+        self._early = _WheelResponse()
+        self._late = _WheelResponse()
         self._count = [0, 0, 0]
         self._onset = [0.0, 0.0, 0.0]
         self._win: list[list[tuple[float, float, float]]] = [[], [], []]
@@ -99,7 +137,17 @@ class RemoteMonitor:
         self.peak = 0.0
         """Largest |r_i| − rel · |J_i ū| seen [m/s] (calibration)."""
         self.last = np.full(3, math.nan)
-        self._hist: deque[tuple[float, np.ndarray]] = deque()
+        self._hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+
+    def command(self, earliest: float, latest: float, command: Any) -> None:
+        """A twist command [m/s, m/s, rad/s] that reached the robot at some time in [earliest, latest] [s]
+        (over a link: its send time and its acknowledgement); give them in the order they were sent.
+        The expected rim speeds are then the band between the two responses, each integrated through
+        every command at its time, so neither a command delivered late nor one taking effect between two
+        readings is a wheel off its command."""
+        target = self._j @ np.asarray(command, dtype=float)
+        self._early.pending.append((float(earliest), target))
+        self._late.pending.append((float(max(earliest, latest)), target))
 
     def update(
         self,
@@ -111,31 +159,28 @@ class RemoteMonitor:
     ) -> list[Detection]:
         """One reply: returns the detections confirmed now.
 
+        ``command``: the twist in effect over the interval since the previous reply, or None when the
+        commands are given with `command` (with the times they reached the robot).
         ``since`` [s]: the earliest time whose command the reading may reflect (its request's send time
         less the command link's round trip); the residual is then taken to the nearest expected rim speed
         over [since, t], so a late command or a late reading is not a wheel off its command. None: t.
         """
-        cmd = np.asarray(command, dtype=float)
         dt = 0.0 if self._t is None else max(0.0, t - self._t)
+        if command is not None:
+            self.command(t - dt, t - dt, command)
         self._t = t
-        a = math.exp(-dt / self.tau) if self.tau > 0 else 0.0
-        target = self._j @ cmd
-        if self.ramp is not None:  # the motor controller's ramp, the three wheels scaled together
-            d = target - self._rim
-            big = float(np.max(np.abs(d)))
-            dv = self.ramp * self.params.wheel_radius * dt
-            target = self._rim + (d if big <= dv else d * (dv / big))
-        self._rim = target
-        self._u = target + (self._u - target) * a  # here the lagged rim speeds [m/s]
-        rim_now = self._u
+        early, late = self._early.run_to(t, self), self._late.run_to(t, self)
+        lo, hi = np.minimum(early, late), np.maximum(early, late)
         rim_odo = self._scale * (self._j @ np.asarray(odometry_twist, dtype=float))
         start = t if since is None else min(since, t)
         hist = self._hist
         while hist and hist[0][0] < start - MAX_LATENCY:
             hist.popleft()
-        hist.append((t, rim_now))
-        band = np.array([rim for tt, rim in hist if tt >= start] or [rim_now])
-        rim_cmd = np.clip(rim_odo, band.min(axis=0), band.max(axis=0))
+        hist.append((t, lo, hi))
+        band = [(b_lo, b_hi) for tt, b_lo, b_hi in hist if tt >= start] or [(lo, hi)]
+        low = np.min([b[0] for b in band], axis=0)
+        high = np.max([b[1] for b in band], axis=0)
+        rim_cmd = np.clip(rim_odo, low, high)
         r = rim_cmd - rim_odo
         self.last = r
         new: list[Detection] = []

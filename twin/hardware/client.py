@@ -9,20 +9,27 @@
   (`OdometrySample`: send and receive times, round-trip time, seq, pose).
 
 Every response is validated (`twin.hardware.protocol`): shape, finite numbers, seq never decreasing,
-seq not frozen for longer than `stale_after`, and the motion plausible: while the robot is commanded to
-move, its odometry must move too (`Plausibility`), which catches a frozen or stale pose served with an
-advancing seq. A request whose answer is lost (timeout, refused or dropped connection) is retried for
-`link_loss` (0.3 s); on a link lost that long, an HTTP error or an invalid answer the client records a
-`Fault` (kind, time, detail), stops commanding motion, sends one zero command best-effort and ends both
-loops; invalid data is never applied. After a fault `command` is ignored and
-`advance` raises `RobotFault`, so a control loop stops cleanly.
+seq not frozen for longer than `stale_after`, and the motion plausible (`Plausibility`): the odometry must
+have moved as the acknowledged commands say it should (commanded motion through the robot's response,
+integrated over the last 0.4 s, against the observed displacement), which catches a frozen pose, and a
+stale one (readings replayed late), served with an advancing seq, within 0.5 s.
+
+Link discipline (the robot's API carries no timestamp, so a command that arrives late is applied as if it
+were new, and restarts a robot its watchdog stopped): at most one command is in flight; once a command's
+answer is overdue (`timeout`) no motion command is sent, only zeros, until one is acknowledged (the link is
+back, the set point resumes) or `link_loss` has passed (a fault). An odometry request whose answer is lost
+is retried for `link_loss` (0.3 s). On a link lost that long, an HTTP error or an invalid answer the client
+records a `Fault` (kind, time, detail), stops commanding motion, sends the fail-safe zero, retried with a
+longer timeout until the robot acknowledges it (for `failsafe_retry`), and ends both loops; invalid data
+is never applied. After a fault `command` is ignored and `advance` raises `RobotFault`, so a control loop
+stops cleanly.
 
 Zero is also sent on `close` (context manager exit, including Ctrl-C and SIGTERM, which the client turns
 into a KeyboardInterrupt while connected in the main thread) and at interpreter exit (atexit); every zero
 is recorded (`CommandRecord.kind` ``"failsafe"``), and `stop_confirmed` says whether the robot
-acknowledged the last one. A set point is held only while the caller keeps talking to the robot: when
-neither `command` nor `advance` was called for `hold` seconds (a stalled control loop), the command loop
-sends zero instead.
+acknowledged one. A set point is held only while the caller keeps talking to the robot: when neither
+`command` nor `advance` was called for `hold` seconds (a stalled control loop), the command loop sends
+zero instead.
 
 Memory stays bounded on long runs: the client keeps the last `RING` readings and commands; a consumer
 streams them to disk with `drain_samples` / `drain_commands` (what is not drained within `RING` entries is
@@ -35,7 +42,6 @@ Odometry frame: the first reading is taken as the robot's zero (the API has no r
 from __future__ import annotations
 
 import atexit
-import itertools
 import math
 import signal
 import threading
@@ -74,33 +80,76 @@ shape, not_finite, seq_regressed, stale, implausible) and a Ctrl-C or SIGTERM wh
 RETRY_PAUSE = 0.01
 """Pause before retrying a request whose answer was lost in [s]."""
 
+FAILSAFE_RETRY = 2.0
+"""How long the fail-safe zero is retried until acknowledged, by default, in [s]."""
+
+FAILSAFE_TIMEOUT = 1.0
+"""Read timeout of a fail-safe zero in [s]: long enough for the answer of a slow link (a zero that arrives
+late is harmless), so "not acknowledged" means it did not arrive."""
+
 RING = 6000
 """Readings and commands the client keeps (and holds for draining): 60 s of odometry at 100 Hz."""
 
 
 @dataclass(frozen=True)
 class Plausibility:
-    """Commanded vs measured motion: the check that catches a pose frozen while seq advances.
+    """Motion expected vs observed: the check that catches a frozen or stale pose while seq advances.
 
-    Once the robot has been commanded to move (translation of at least `min_speed` or rotation of at least
-    `min_rate`, after `settle` for the motors to follow) for a whole `window`, the odometry must have
-    covered at least `ratio` of the commanded path length or of the commanded rotation over that window
-    (commanded as the robot can do it: a twist beyond its wheel speed limit scaled down, as it does). The
-    default ratio 0.2 allows heavy wheel slip and a slow start; a frozen pose covers nothing.
+    Over the last `window` of readings, the displacement (and turn) the acknowledged commands should have
+    produced, each command as the robot can do it (a twist beyond its wheel speed limit scaled down, as it
+    does) and taking effect through a first-order response of time constant `response` (the motors'
+    ramp and lag), is compared with the observed one. The miss may be up to `ratio` of the expected motion
+    plus `tolerance` (`angle_tolerance` for the turn) plus what the readings' timing uncertainty allows
+    (the fastest commanded speed times the two round trips): generous enough for wheel slip, an odometry
+    off by a few per cent and a loaded host; a pose that stands still while it should move, or jumps back
+    to where the robot was seconds ago, misses by far more.
 
     Attributes:
         window: Length of the judged stretch in [s].
-        settle: Time after the motion started before judging in [s].
-        min_speed: Commanded translation that counts as moving in [m/s].
-        min_rate: Commanded rotation that counts as moving in [rad/s].
-        ratio: Least measured / commanded fraction accepted.
+        response: Time constant of the robot's response to a command in [s].
+        ratio: Fraction of the expected displacement (and turn) the observed one may miss by.
+        tolerance: Displacement miss always accepted in [m].
+        angle_tolerance: Turn miss always accepted in [rad].
     """
 
-    window: float = 0.5
-    settle: float = 0.3
-    min_speed: float = 0.05
-    min_rate: float = 0.3
-    ratio: float = 0.2
+    window: float = 0.4
+    response: float = 0.1
+    ratio: float = 0.35
+    tolerance: float = 0.02
+    angle_tolerance: float = 0.1
+
+    def judge(self, commands: list[tuple[float, np.ndarray]], t0: float, t1: float,
+              theta0: float) -> tuple[float, float, float, float, float]:
+        """What the commands should have done over [t0, t1] [s]: displacement dx, dy [m] (client frame, from
+        heading ``theta0`` [rad]), turn [rad], and the fastest commanded speed [m/s] and rate [rad/s].
+        ``commands``: (arrival time [s], twist), oldest first, the first at least 5 `response` before t0
+        (the robot is taken at rest then)."""
+        dt = 0.01
+        a = 1.0 - math.exp(-dt / self.response)
+        t = commands[0][0]
+        i, n = 0, len(commands)
+        vx = vy = w = 0.0
+        dx = dy = 0.0
+        th = theta0
+        vmax = wmax = 0.0
+        while t < t1:
+            while i + 1 < n and commands[i + 1][0] <= t:
+                i += 1
+            c = commands[i][1]
+            cx, cy, cw = float(c[0]), float(c[1]), float(c[2])
+            vx += (cx - vx) * a
+            vy += (cy - vy) * a
+            w += (cw - w) * a
+            if t + dt > t0:
+                vmax = max(vmax, math.hypot(cx, cy))
+                wmax = max(wmax, abs(cw))
+                h = min(t + dt, t1) - max(t, t0)
+                cs, sn = math.cos(th), math.sin(th)
+                dx += h * (cs * vx - sn * vy)
+                dy += h * (sn * vx + cs * vy)
+                th += h * w
+            t += dt
+        return dx, dy, th - theta0, vmax, wmax
 
 
 @dataclass(frozen=True)
@@ -160,7 +209,12 @@ class CommandRecord:
     twist: tuple[float, float, float]
     ok: bool
     kind: str = "setpoint"
-    """``setpoint`` (the command loop) or ``failsafe`` (a zero sent on a fault, close or exit)."""
+    """``setpoint`` (the command loop), ``hold`` (a zero sent while a command's answer is overdue) or
+    ``failsafe`` (a zero sent on a fault, close or exit)."""
+
+
+def _floats(v: Any) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def _classify(e: requests.RequestException) -> str:
@@ -185,7 +239,8 @@ class RobotinoClient:
         stale_after: Fault when seq has not increased for this long in [s].
         hold: Send zero when neither command nor advance was called for this long in [s].
         start_pose: Pose the first odometry reading is mapped to (x, y [m], theta [rad]).
-        plausibility: Commanded vs measured motion check (None: off).
+        plausibility: Motion expected vs observed check (None: off).
+        failsafe_retry: How long the fail-safe zero is retried until the robot acknowledges it, in [s].
         handle_sigterm: Turn SIGTERM into KeyboardInterrupt while connected (main thread only, and only if
             SIGTERM has its default action), so a ``with`` block or a control loop stops the robot.
     """
@@ -204,6 +259,7 @@ class RobotinoClient:
         start_pose: Pose2D | tuple[float, float, float] = (0.0, 0.0, 0.0),
         plausibility: Plausibility | None = Plausibility(),
         handle_sigterm: bool = True,
+        failsafe_retry: float = FAILSAFE_RETRY,
     ) -> None:
         if not isinstance(url, str) or not url.startswith(("http://", "https://")):
             raise ConfigError(f"robot URL must start with http:// or https://, got {url!r}")
@@ -221,6 +277,9 @@ class RobotinoClient:
         self.odometry_rate = positive("odometry_rate", odometry_rate)
         self.stale_after = positive("stale_after", stale_after)
         self.hold = positive("hold", hold)
+        self.failsafe_retry = float(failsafe_retry)
+        if not 0.0 <= self.failsafe_retry <= 10.0:
+            raise ConfigError(f"failsafe_retry must be in [0, 10] s, got {failsafe_retry}")
         sp = start_pose.as_array() if isinstance(start_pose, Pose2D) else start_pose
         self.start_pose = Pose2D(*finite_vector("start_pose", sp, 3).tolist())
 
@@ -240,7 +299,12 @@ class RobotinoClient:
         self._n_samples = 0
         self._n_commands = 0
         self._retries = 0
-        self._sent: deque[tuple[float, np.ndarray]] = deque(maxlen=200)  # > window + settle of commands
+        self._sent: deque[tuple[float, np.ndarray]] = deque(maxlen=400)
+        """Acknowledged commands (arrival time estimate [s], twist as the robot can do it), oldest first."""
+        self._overdue = 0
+        self.closest_call = 0.0
+        """The largest miss / accepted ratio the motion check has seen (an alarm at > 1)."""
+        """Command answers that were overdue (lost or later than `timeout`)."""
         self._stop_confirmed: bool | None = None
         self._previous_sigterm: Any = None
         self._threads: list[threading.Thread] = []
@@ -289,10 +353,10 @@ class RobotinoClient:
             self._setpoint = np.zeros(3)
         self._done.set()
         self._wake.set()
-        for t in self._threads:
-            t.join(timeout=1.0)
+        for t in self._threads:  # the command loop sends its fail-safe zero (retried) before it ends
+            t.join(timeout=self.failsafe_retry + FAILSAFE_TIMEOUT + 1.0)
         if self._connected:
-            self._send_zero(self._sync)
+            self._send_zero(self._sync, retry=self.stop_confirmed is None)
         self._sync.close()
         atexit.unregister(self.close)
         self._restore_sigterm()
@@ -315,8 +379,9 @@ class RobotinoClient:
 
     @property
     def stop_confirmed(self) -> bool | None:
-        """Whether the robot acknowledged the last fail-safe zero (None: none sent yet). False means the
-        zero never arrived: only the robot's own watchdog (200 ms) stops it."""
+        """Whether the robot acknowledged a fail-safe zero (None: none sent yet). False means no zero was
+        acknowledged in `failsafe_retry` of tries with a `FAILSAFE_TIMEOUT` each: it never arrived, only the
+        robot's own watchdog (200 ms) stops it."""
         with self._lock:
             return self._stop_confirmed
 
@@ -446,13 +511,13 @@ class RobotinoClient:
 
     @property
     def counts(self) -> dict[str, int]:
-        """Readings and commands seen in total, how many were dropped undrained, and how many requests
-        were retried after a lost answer."""
+        """Readings and commands seen in total, how many were dropped undrained, how many requests were
+        retried after a lost answer, and how many command answers were overdue."""
         with self._lock:
             return {"samples": self._n_samples, "commands": self._n_commands,
                     "dropped_samples": self._dropped["samples"],
                     "dropped_commands": self._dropped["commands"],
-                    "retries": self._retries}  # fmt: skip
+                    "retries": self._retries, "overdue": self._overdue}  # fmt: skip
 
     def latest(self) -> OdometrySample | None:
         """The latest valid odometry reading, or None."""
@@ -543,22 +608,37 @@ class RobotinoClient:
             self._fault(e.kind, f"GET {path}: {e}", path)
             raise RobotFault(self.fault) from None
 
-    def _send(self, session: requests.Session, twist: np.ndarray) -> bool:
+    def _post_twist(self, session: requests.Session, twist: np.ndarray, kind: str,
+                    timeout: float) -> tuple[str, requests.RequestException | None]:
+        """One omnidrive request, recorded: ``ok``, ``lost`` (no answer within ``timeout`` [s] or the
+        connection failed) or ``refused`` (an HTTP error: a fault is recorded)."""
         body = protocol.encode_twist(twist)
         t_send = self.time()
-        r = self._request(
-            session, "POST", protocol.OMNIDRIVE, data=body, headers={"Content-Type": "application/json"}
-        )
-        if r is not None:
-            t_send = r.sent  # the attempt that arrived
-        rec = CommandRecord(t_send, self.time() - t_send, tuple(float(v) for v in twist), r is not None)
-        self._record_command(rec)
-        if r is not None:
-            # what the robot can do of it: it scales a twist beyond its wheel speed limit down
-            possible, _ = protocol.limit_twist(np.asarray(twist, dtype=float))
-            with self._lock:
-                self._sent.append((t_send, possible))
-        return r is not None
+        try:
+            r = session.post(
+                self._url(protocol.OMNIDRIVE),
+                params={"sid": self.sid},
+                data=body,
+                headers={"Content-Type": "application/json"},
+                timeout=(min(timeout, self.timeout) / 2, timeout),
+            )
+        except requests.RequestException as e:
+            self._record_command(CommandRecord(t_send, self.time() - t_send, _floats(twist), False, kind))
+            return "lost", e
+        rtt = self.time() - t_send
+        ok = r.status_code < 300
+        self._record_command(CommandRecord(t_send, rtt, _floats(twist), ok, kind))
+        if not ok:
+            if kind != "failsafe":
+                detail = f"POST {protocol.OMNIDRIVE}: HTTP {r.status_code} {r.text[:120]!r}"
+                self._fault("http_status", detail, protocol.OMNIDRIVE)
+            return "refused", None
+        # what the robot can do of it (it scales a twist beyond its wheel speed limit down), from when it
+        # arrived (half the round trip: the best estimate the client has)
+        possible, _ = protocol.limit_twist(np.asarray(twist, dtype=float))
+        with self._lock:
+            self._sent.append((t_send + 0.5 * rtt, possible))
+        return "ok", None
 
     def _record_command(self, rec: CommandRecord) -> None:
         with self._lock:
@@ -567,24 +647,45 @@ class RobotinoClient:
             self._commands.append(rec)
             self._pending_cmds.append(rec)
             self._n_commands += 1
-            if rec.kind == "failsafe":
+            if rec.kind == "failsafe" and (rec.ok or self._stop_confirmed is not True):
                 self._stop_confirmed = rec.ok
 
-    def _send_zero(self, session: requests.Session) -> None:
-        try:
-            body = protocol.encode_twist(np.zeros(3))
-            t_send = self.time()
-            r = session.post(
-                self._url(protocol.OMNIDRIVE),
-                params={"sid": self.sid},
-                data=body,
-                headers={"Content-Type": "application/json"},
-                timeout=(self.timeout / 2, self.timeout),
-            )
-            ok = r.status_code < 300
-        except requests.RequestException:
-            ok = False
-        self._record_command(CommandRecord(t_send, self.time() - t_send, (0.0, 0.0, 0.0), ok, "failsafe"))
+    def _send_zero(self, session: requests.Session, retry: bool = True) -> None:
+        """The fail-safe zero, retried until acknowledged (for `failsafe_retry` unless ``retry`` is False);
+        never raises."""
+        start = time.monotonic()
+        while True:
+            try:
+                status, _ = self._post_twist(session, np.zeros(3), "failsafe", FAILSAFE_TIMEOUT)
+            except Exception:  # the fail-safe path must never raise
+                status = "lost"
+            if status == "ok" or not retry or time.monotonic() - start >= self.failsafe_retry:
+                return
+            time.sleep(RETRY_PAUSE * 5)  # a refused connection fails at once: do not spin on it
+
+    def _ride_out(self, session: requests.Session, first: requests.RequestException) -> bool:
+        """A command's answer is overdue: it may still be in flight, so send no motion, only zeros, until
+        one is acknowledged (True: the link is back) or `link_loss` has passed (a fault, False)."""
+        start = time.monotonic()
+        with self._lock:
+            self._overdue += 1
+        while True:
+            elapsed = time.monotonic() - start
+            if self._done.is_set():
+                return False
+            if elapsed >= self.link_loss:
+                detail = (f"POST {protocol.OMNIDRIVE}: {type(first).__name__}: {first} (answer overdue; "
+                          f"only zeros sent since, none acknowledged for {elapsed:.3f} s)")  # fmt: skip
+                self._fault(_classify(first), detail, protocol.OMNIDRIVE)
+                return False
+            self._done.wait(RETRY_PAUSE)
+            with self._lock:
+                self._retries += 1
+            status, _ = self._post_twist(session, np.zeros(3), "hold", self.timeout)
+            if status == "ok":
+                return True
+            if status == "refused":
+                return False
 
     def _command_loop(self) -> None:
         session = requests.Session()
@@ -598,7 +699,8 @@ class RobotinoClient:
                     expired = self.time() > self._hold_until
                 if expired:
                     sp = np.zeros(3)
-                if not self._send(session, sp):
+                status, lost = self._post_twist(session, sp, "setpoint", self.timeout)
+                if status == "refused" or (lost is not None and not self._ride_out(session, lost)):
                     break
                 # at the rate whatever the round trip took (a late send restarts the cadence); a new set
                 # point goes out at once and the cadence counts from it
@@ -679,50 +781,40 @@ class RobotinoClient:
         """`Plausibility` over the window ending at this reading; records an ``implausible`` fault."""
         p = self.plausibility
         assert p is not None
-        t1 = sample.t_recv
-        t0 = t1 - p.window
-        start = t0 - p.settle
-        window: list[OdometrySample] = []
-        cmds: list[np.ndarray] = []
+        t1 = 0.5 * (sample.t_send + sample.t_recv)  # the reading was taken in between
+        first: OdometrySample | None = None
         with self._lock:
             for s in reversed(self._samples):
-                if s.t_recv < t0:
+                if 0.5 * (s.t_send + s.t_recv) < t1 - p.window:
                     break
-                window.append(s)
-            # the set points in force over [t0 - settle, t1]: all sent within it and the last one before
-            covered = False
-            for t, c in reversed(self._sent):
-                cmds.append(c)
-                if t <= start:
-                    covered = True
-                    break
-        window.reverse()
-        if not covered or len(window) < 3:
+                first = s
+            sent = list(self._sent)
+        if first is None or first is sample:
             return True
-        lin = [math.hypot(c[0], c[1]) for c in cmds]
-        rot = [abs(c[2]) for c in cmds]
-        moving_lin = min(lin) >= p.min_speed
-        moving_rot = min(rot) >= p.min_rate
-        if not (moving_lin or moving_rot):
+        t0 = 0.5 * (first.t_send + first.t_recv)
+        start = t0 - 5.0 * p.response
+        k = next((j for j in range(len(sent) - 1, -1, -1) if sent[j][0] <= start), None)
+        if t1 - t0 < 0.8 * p.window or k is None:
+            return True  # too short a stretch, or not all of it under known commands
+        dx, dy, turn, vmax, wmax = p.judge(sent[k:], t0, t1, first.pose.theta)
+        ox, oy = sample.pose.x - first.pose.x, sample.pose.y - first.pose.y
+        oturn = sample.pose.theta - first.pose.theta
+        slack = first.rtt + sample.rtt
+        miss = math.hypot(ox - dx, oy - dy)
+        allowed = p.tolerance + p.ratio * math.hypot(dx, dy) + vmax * slack
+        tmiss, tallowed = abs(oturn - turn), p.angle_tolerance + p.ratio * abs(turn) + wmax * slack
+        self.closest_call = max(self.closest_call, miss / allowed, tmiss / tallowed)
+        if miss <= allowed and tmiss <= tallowed:
             return True
-        pairs = list(itertools.pairwise(window))
-        path = sum(math.hypot(b.pose.x - a.pose.x, b.pose.y - a.pose.y) for a, b in pairs)
-        turn = sum(abs(b.pose.theta - a.pose.theta) for a, b in pairs)
-        span = window[-1].t_recv - window[0].t_recv
-        if span < 0.8 * p.window:
-            return True
-        want_path = min(lin) * span
-        want_turn = min(rot) * span
-        ok = (moving_lin and path >= p.ratio * want_path) or (moving_rot and turn >= p.ratio * want_turn)
-        if not ok:
-            self._fault(
-                "implausible",
-                f"commanded at least {min(lin):.3f} m/s, {min(rot):.3f} rad/s for {span:.2f} s but the "
-                f"odometry moved {path:.4f} m and turned {turn:.4f} rad (less than {p.ratio:.0%} of it): "
-                f"frozen or stale pose with seq advancing to {sample.seq}",
-                protocol.ODOMETRY,
-            )
-        return ok
+        self._fault(
+            "implausible",
+            f"over {t1 - t0:.2f} s the commands should have moved the robot {math.hypot(dx, dy):.3f} m and "
+            f"turned it {turn:.3f} rad; its odometry moved {math.hypot(ox, oy):.3f} m and turned {oturn:.3f} "
+            f"rad (off by {miss:.3f} m, {tmiss:.3f} rad; accepted {allowed:.3f} m, {tallowed:.3f} rad): "
+            f"frozen or stale pose with seq advancing to {sample.seq}",
+            protocol.ODOMETRY,
+        )
+        return False
 
     def _to_frame(self, r: OdometryReading) -> Pose2D:
         if self._first is None:

@@ -35,8 +35,8 @@ What it does like the robot:
   the cause when rendering fails for another reason.
 
 Twin-only routes (`TWIN_ROUTES`): ground truth, status, reset to a pose, pause / step, a time factor,
-inputs, and faults at run time (built in: ``freeze_odometry``, ``ignore_commands``; others through a
-``fault_hook``).
+inputs, and faults at run time (built in: ``freeze_odometry``, ``stale_odometry`` (the odometry of ``age``
+seconds ago served with the current seq), ``ignore_commands``; others through a ``fault_hook``).
 """
 
 from __future__ import annotations
@@ -157,6 +157,11 @@ class RealTimeStats:
         late_steps: Steps published more than one control period after their due time.
         resyncs: Times the clock was restarted after falling more than `RESYNC_LAG` behind.
         step_time_mean: Mean compute time of one step in [s].
+        wake_p99: 99th percentile, over the last `LAG_WINDOW` steps, of how late the physics thread began a
+            step after its due time in [s]: the wait for a CPU and for the interpreter (other threads of
+            this process, e.g. other robots' physics when several share a process), as against
+        step_time_p99: the 99th percentile of one step's compute time in [s]; a late step is one where
+            the two add up to more than a control period.
         requests: HTTP requests answered.
         bad_requests: Requests answered with a 4xx.
         server_errors: Requests answered 500 (a handler failed) or 503.
@@ -187,6 +192,8 @@ class RealTimeStats:
     late_steps: int
     resyncs: int
     step_time_mean: float
+    wake_p99: float
+    step_time_p99: float
     requests: int
     bad_requests: int
     server_errors: int
@@ -358,11 +365,14 @@ TWIN_ROUTES: dict[str, tuple[tuple[str, ...], str]] = {
     "/twin/step": (WRITE, '{"steps": n}: n physics steps while paused; answers the new state'),
     "/twin/timefactor": (READ + WRITE, '{"factor": f}: simulated seconds per wall second'),
     "/twin/inputs": (WRITE, '{"digital": [8 bool], "analog": [8 V]}: what the I/O connector reads'),
-    "/twin/fault": (WRITE, '{"kind": "freeze_odometry"|"ignore_commands", "duration": s} or hook kinds'),
+    "/twin/fault": (WRITE, '{"kind": "freeze_odometry"|"stale_odometry"|"ignore_commands", "duration": s'
+                           '[, "age": s]} or hook kinds'),
 }
 """Twin-only routes (not on a real robot)."""
 
-FAULT_KINDS = ("freeze_odometry", "ignore_commands")
+FAULT_KINDS = ("freeze_odometry", "stale_odometry", "ignore_commands")
+MAX_STALE_AGE = 10.0
+"""Oldest odometry ``stale_odometry`` replays, in [s] of simulated time."""
 """Built-in run-time faults: serve the same odometry pose while seq advances (a frozen, stale state), or
 answer omnidrive commands 200 without applying them (so the watchdog stops the twin)."""
 
@@ -514,6 +524,11 @@ class TwinServer:
         self._rebase = False
         self._faults: dict[str, float] = {}  # built-in fault kind -> wall time it ends
         self._frozen_odometry: tuple[float, ...] | None = None
+        self._stale_age: float | None = None
+        self._past_odometry: deque[tuple[float, tuple[float, ...]]] = deque(
+            maxlen=int(MAX_STALE_AGE / control_period) + 2
+        )
+        """(sim time [s], odometry as served) of the last `MAX_STALE_AGE`, for ``stale_odometry``."""
         self._schedule: list[tuple[float, dict[str, Any]]] = []  # (onset [s], /twin/fault body), by onset
         self._applied: list[dict[str, Any]] = []
         self._stop = threading.Event()
@@ -522,6 +537,8 @@ class TwinServer:
              "short_bodies", "refused_connections", "timeouts", "evicted_connections"), 0)  # fmt: skip
         self._lag = {"lag": 0.0, "max": 0.0, "sum": 0.0, "n": 0, "late": 0, "resyncs": 0, "compute": 0.0}
         self._recent_lags: deque[float] = deque(maxlen=LAG_WINDOW)
+        self._recent_wakes: deque[float] = deque(maxlen=LAG_WINDOW)
+        self._recent_steps: deque[float] = deque(maxlen=LAG_WINDOW)
         self._watchdog_stops = 0
         self._seq = 0
         self._truth_theta = self.twin.pose().theta
@@ -634,6 +651,7 @@ class TwinServer:
         lag = self._lag
         n = max(lag["n"], 1)
         recent = list(self._recent_lags)
+        wakes, steps = list(self._recent_wakes), list(self._recent_steps)
         with self._lock:
             counts = dict(self._counts)
         return RealTimeStats(
@@ -649,6 +667,8 @@ class TwinServer:
             late_steps=lag["late"],
             resyncs=lag["resyncs"],
             step_time_mean=lag["compute"] / max(s.seq, 1),
+            wake_p99=float(np.percentile(wakes, 99)) if wakes else 0.0,
+            step_time_p99=float(np.percentile(steps, 99)) if steps else 0.0,
             watchdog_stops=self._watchdog_stops,
             time_factor=self._factor,
             paused=self._paused,
@@ -694,6 +714,7 @@ class TwinServer:
             self._odo_origin = np.zeros(3)
             self._odo_base = np.zeros(3)
             self._frozen_odometry = None
+            self._past_odometry.clear()
             self._publish(np.zeros(3), time.perf_counter())
             self._rebase = True
         return self._state
@@ -772,8 +793,16 @@ class TwinServer:
     def _inject(self, body: dict[str, Any]) -> dict[str, Any]:
         kind = body.get("kind")
         if kind in FAULT_KINDS:
-            if set(body) - {"kind", "duration"}:
-                raise ConfigError(f"fault {kind} takes only duration, got keys {sorted(body)}")
+            extra = {"age"} if kind == "stale_odometry" else set()
+            if set(body) - {"kind", "duration"} - extra:
+                raise ConfigError(f"fault {kind} takes only duration{' and age' if extra else ''}, got keys "
+                                  f"{sorted(body)}")  # fmt: skip
+            age = body.get("age", 2.0)
+            if extra and (isinstance(age, bool) or not isinstance(age, (int, float))
+                          or not 0 < age <= MAX_STALE_AGE):  # fmt: skip
+                raise ConfigError(
+                    f"stale_odometry age must be a number in (0, {MAX_STALE_AGE:g}] s, got {age!r}"
+                )
             d = body.get("duration")
             if isinstance(d, bool) or not isinstance(d, (int, float)) or not 0 < d <= MAX_FAULT_DURATION:
                 raise ConfigError(
@@ -782,6 +811,9 @@ class TwinServer:
             self._faults[kind] = time.perf_counter() + float(d)
             if kind == "freeze_odometry":
                 self._frozen_odometry = self._state.odometry
+            if kind == "stale_odometry":
+                self._stale_age = float(age)
+                return {"kind": kind, "duration": float(d), "age": float(age)}
             return {"kind": kind, "duration": float(d)}
         if self.fault_hook is None:
             raise ConfigError(f"unknown fault kind {kind!r}; this twin knows {', '.join(FAULT_KINDS)}")
@@ -795,6 +827,8 @@ class TwinServer:
             self._faults.pop(kind, None)
             if kind == "freeze_odometry":
                 self._frozen_odometry = None
+            if kind == "stale_odometry":
+                self._stale_age = None
             return False
         return True
 
@@ -805,6 +839,12 @@ class TwinServer:
         odo = protocol.rebase(self._odo_origin, self._odo_base, np.array([o.x, o.y, o.theta]))
         ot = tw.odometry_twist()
         served = (float(odo[0]), float(odo[1]), float(kinematics.wrap_angle(odo[2])), *map(float, ot))
+        past = self._past_odometry
+        past.append((tw.time, served))
+        if self._stale_age is not None:
+            while len(past) > 1 and past[1][0] <= tw.time - self._stale_age:
+                past.popleft()
+            served = past[0][1]
         if self._frozen_odometry is not None:
             served = self._frozen_odometry
         p = tw.pose()
@@ -898,6 +938,8 @@ class TwinServer:
             with self._step_lock:
                 self._step_once(due, now)
             k += 1
+            self._recent_wakes.append(now - due)
+            self._recent_steps.append(self._state.wall_time - now)
             lag = self._state.wall_time - due
             L = self._lag
             L["lag"] = lag
