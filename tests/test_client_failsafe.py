@@ -108,3 +108,48 @@ def test_client_memory_is_bounded(monkeypatch):
         drained = client.drain_samples()
         assert len(drained) == 50 and counts["dropped_samples"] >= counts["samples"] - 50 - 2
         assert len(client.drain_samples()) < 10  # drained: only what arrived since
+
+
+def _run_on_a_starved_served_twin(stall: float) -> tuple[RobotinoClient, float]:
+    """3 s at 0.3 m/s against a served twin whose physics thread stops for ``stall`` [s] every 0.6 s of
+    steps (a host too busy to run it) and then catches up, as a starved `twin serve` does; returns the
+    closed client and the largest state age the twin stated."""
+    steps = [0]
+
+    def starve(twin: object) -> None:
+        steps[0] += 1
+        if steps[0] % 60 == 0:
+            time.sleep(stall)
+        return None
+
+    with TwinServer(camera=False, scan_provider=starve) as srv, RobotinoClient(srv.url) as client:
+        try:
+            for _ in range(60):
+                client.command(np.array([0.3, 0.0, 0.0]))
+                client.advance(0.05)
+        except RobotFault:
+            pass
+        ages = [s.age for s in client.samples()]
+    return client, max(ages)
+
+
+def test_a_served_twin_behind_real_time_is_late_not_implausible(monkeypatch):
+    """The served twin says how old its state is (`protocol.STATE_AGE`); the motion check judges each
+    reading at the time it describes, so a physics thread stalled 0.3 s (its odometry stands still while
+    the commands say 9 cm) is no alarm; a client blind to the header alarms on the same stalls."""
+    client, age = _run_on_a_starved_served_twin(0.3)
+    assert age > 0.2  # the stalls happened and were stated (0.3 s less the answering's own delay)
+    assert client.fault is None, client.fault
+    monkeypatch.setattr(client_mod.protocol, "parse_state_age", lambda value: 0.0)
+    blind, _ = _run_on_a_starved_served_twin(0.3)
+    assert blind.fault is not None and blind.fault.kind == "implausible", blind.fault
+
+
+def test_the_state_age_header_is_parsed_or_refused():
+    from twin.hardware.protocol import ProtocolError, parse_state_age
+
+    assert parse_state_age(None) == 0.0 and parse_state_age("0.25") == 0.25
+    for bad, kind in (("soon", "malformed"), ("nan", "not_finite"), ("-0.1", "shape"), ("2.5", "shape")):
+        with pytest.raises(ProtocolError) as e:
+            parse_state_age(bad)
+        assert e.value.kind == kind and "X-Twin-State-Age" in str(e.value)

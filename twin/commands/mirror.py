@@ -111,6 +111,11 @@ def run(args: argparse.Namespace) -> Summary:
         if live.get("compared"):
             text += f"; live odometry deviation max {_cm(live.get('max_deviation'))}"
         lines.append(text)
+    age = result.robot_state_age
+    if age.get("n") and age["max"] > 0.02:  # a served twin that trailed the wall clock (a busy host)
+        lines.append(f"  robot late   its state was up to {age['max'] * 1e3:.0f} ms old (p99 "
+                     f"{age['p99'] * 1e3:.0f} ms: a served twin behind real time); readings judged at the "
+                     "time they describe")  # fmt: skip
     if result.fault is not None:
         f = result.fault
         lines.append(f"  LINK FAULT   {f.kind} at t = {f.time:.3f} s: {f.detail}")

@@ -301,8 +301,11 @@ def _serve_processes(args: argparse.Namespace, out: Any, duration: float | None)
         try:
             for i in range(args.robots):
                 port = args.port + i if args.port else 0
+                # each in a session of its own: where the kernel shares CPU time out by session (autogroup,
+                # as desktop Linux does) a robot's clients then eat only that robot's share
                 procs.append(subprocess.Popen(_child_argv(args, port, duration), stdin=subprocess.DEVNULL,
-                                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+                                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                              start_new_session=True))
             for i, proc in enumerate(procs):  # fmt: skip
                 urls.append(_child_url(proc, i))
             for i, proc in enumerate(procs):

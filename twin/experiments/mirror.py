@@ -24,7 +24,8 @@ A mirror run folder (see `mirror`):
                             one (`twin serve`'s /twin/truth, like a lab's motion capture), else NaN
     real/odometry/          every odometry reading as received (timeseries.csv): t (receive time),
                             t_send, rtt [s], seq, x_odom, y_odom, theta_odom (run frame), vx_odom, vy_odom,
-                            omega_odom, x_raw, y_raw, rot_raw (as the robot sent them)
+                            omega_odom, x_raw, y_raw, rot_raw (as the robot sent them), age [s] (how old
+                            a served twin says its state was: `protocol.STATE_AGE`; 0 on a real robot)
     real/commands/          every omnidrive request: t (send time), rtt [s], vx_cmd, vy_cmd, omega_cmd, ok,
                             failsafe (1 for the zeros sent on a fault, an interrupt or the end)
     real/truth/             ground truth as received (only with /twin/truth): t, x_true, y_true, theta_true,
@@ -85,7 +86,7 @@ TWIN_COLUMNS = (
 )
 ODOMETRY_COLUMNS = [
     "t", "t_send", "rtt", "seq", "x_odom", "y_odom", "theta_odom", "vx_odom", "vy_odom", "omega_odom",
-    "x_raw", "y_raw", "rot_raw",
+    "x_raw", "y_raw", "rot_raw", "age",
 ]  # fmt: skip
 COMMAND_COLUMNS = ["t", "rtt", "vx_cmd", "vy_cmd", "omega_cmd", "ok", "failsafe"]
 TRUTH_COLUMNS = ["t", "x_true", "y_true", "theta_true", "sim_time", "seq"]
@@ -478,6 +479,8 @@ class MirroredRobot:
         """Odometry readings the fault monitor has not judged yet (a command sent before them in flight)."""
         self.odometry_rtt = RttStats()
         self.command_rtt = RttStats()
+        self.state_age = RttStats()
+        """How old the robot said its odometry's state was [s] (a served twin trailing the wall clock)."""
         self._recent: deque[tuple[float, np.ndarray]] = deque(maxlen=RECENT)
         """The robot's odometry (run time [s], pose in the run frame) for the live comparison."""
         self.live = {"max_deviation": 0.0, "deviation": math.nan, "compared": 0}
@@ -624,18 +627,22 @@ class MirroredRobot:
             waiting.append(s)
             self._counts["odometry"] += 1
             self.odometry_rtt.add(s.rtt)
+            self.state_age.add(s.age)
             t = s.t_recv - self._t0
             p = _compose(self._origin, self._base, s.pose.as_array())
-            self._recent.append((0.5 * (s.t_send + s.t_recv) - self._t0, p))
+            self._recent.append((s.t_state - self._t0, p))
             put("odometry", {"t": t, "t_send": s.t_send - self._t0, "rtt": s.rtt, "seq": s.seq,
                              "x_odom": p[0], "y_odom": p[1], "theta_odom": p[2],
                              "vx_odom": s.twist[0], "vy_odom": s.twist[1], "omega_odom": s.twist[2],
-                             "x_raw": s.raw.x, "y_raw": s.raw.y, "rot_raw": s.raw.rot})  # fmt: skip
+                             "x_raw": s.raw.x, "y_raw": s.raw.y, "rot_raw": s.raw.rot,
+                             "age": s.age})  # fmt: skip
         # a reading is judged once every command sent before it arrived is known (the client sends one at
         # a time, so a later send time says so): a command still in flight may already drive the robot
         while waiting and (final or waiting[0].t_recv <= self._sent_upto):
             r = waiting.popleft()
-            self.monitor.update(r.t_recv - self._t0, None, r.twist, since=self._reflects_since(r.t_send))
+            # on the robot's time (a served twin trailing the wall clock says by how much: late, not faulty)
+            since = self._reflects_since(r.t_send - r.age)
+            self.monitor.update(r.t_recv - r.age - self._t0, None, r.twist, since=since)
         if self.tracker is None:
             return
         truth = self.tracker.drain()
@@ -675,6 +682,9 @@ class MirrorResult:
             ``start`` [s] later on that clock.
         start: Client time of the run's start in [s].
         closest_call: How near the motion check came to an alarm (largest miss / accepted; > 1 alarms).
+        robot_state_age: How old the robot said its odometry's state was [s] (p50, p99, max, n): a served
+            twin's physics trailing the wall clock on a busy host (all 0 on a real robot); the checks
+            judge each reading at the time it describes, so that lateness is no fault.
     """
 
     run_dir: Path
@@ -695,6 +705,7 @@ class MirrorResult:
     epoch: float = math.nan
     start: float = math.nan
     closest_call: float = 0.0
+    robot_state_age: dict[str, float] = field(default_factory=dict)
 
 
 @contextlib.contextmanager
@@ -843,6 +854,7 @@ def run_mirror(
         epoch=client.epoch,
         start=mirrored.start,
         closest_call=closest_call,
+        robot_state_age=mirrored.state_age.as_dict(),
     )
     (run_dir / "mirror.json").write_text(json.dumps(jsonable(mirror_report(result, url)), indent=2) + "\n")
     return result
@@ -868,6 +880,7 @@ def mirror_report(result: MirrorResult, url: str) -> dict[str, Any]:
         "odometry_rtt": result.odometry_rtt,
         "command_rtt": result.command_rtt,
         "twin_lag": result.twin_lag,
+        "robot_state_age": result.robot_state_age,
         "live": result.live,
         "counts": result.counts,
         "mse_real": result.loop_summary.get("mse"),

@@ -12,7 +12,9 @@ Every response is validated (`twin.hardware.protocol`): shape, finite numbers, s
 seq not frozen for longer than `stale_after`, and the motion plausible (`Plausibility`): the odometry must
 have moved as the acknowledged commands say it should (commanded motion through the robot's response,
 integrated over the last 0.4 s, against the observed displacement), which catches a frozen pose, and a
-stale one (readings replayed late), served with an advancing seq, within 0.5 s.
+stale one (readings replayed late), served with an advancing seq, within 0.5 s. Each reading is placed
+at the time it describes (`OdometrySample.t_state`): mid-round-trip, less the age a served twin states
+(`protocol.STATE_AGE`) when its physics trails the wall clock, so a late served twin is not implausible.
 
 Link discipline (the robot's API carries no timestamp, so a command that arrives late is applied as if it
 were new, and restarts a robot its watchdog stopped): at most one command is in flight; once a command's
@@ -189,6 +191,8 @@ class OdometrySample:
         raw: The reading exactly as the robot sent it.
         pose: Pose in the client frame (first reading = `start_pose`, theta continuous) in [m, m, rad].
         twist: The robot's local twist estimate in [m/s, m/s, rad/s].
+        age: How long before it answered the robot's state was taken, in [s]: what a served twin says
+            (`protocol.STATE_AGE`: its physics fell behind the wall clock), 0 for a real robot.
     """
 
     t_send: float
@@ -198,6 +202,12 @@ class OdometrySample:
     raw: OdometryReading
     pose: Pose2D
     twist: tuple[float, float, float]
+    age: float = 0.0
+
+    @property
+    def t_state(self) -> float:
+        """Client time [s] the reading describes the robot at: mid-round-trip, less its `age`."""
+        return 0.5 * (self.t_send + self.t_recv) - self.age
 
 
 @dataclass(frozen=True)
@@ -737,6 +747,7 @@ class RobotinoClient:
         t_send = r.sent  # of the attempt that was answered: the reading was taken after it
         try:
             reading = protocol.parse_odometry(protocol.loads(r.content, protocol.ODOMETRY))
+            age = protocol.parse_state_age(r.headers.get(protocol.STATE_AGE))
         except ProtocolError as e:
             self._fault(e.kind, f"GET {protocol.ODOMETRY}: {e}", protocol.ODOMETRY)
             return None
@@ -766,6 +777,7 @@ class RobotinoClient:
             reading,
             self._to_frame(reading),
             (reading.vx, reading.vy, reading.omega),
+            age,
         )
         with self._lock:
             if len(self._pending) == self._pending.maxlen:
@@ -781,17 +793,19 @@ class RobotinoClient:
         """`Plausibility` over the window ending at this reading; records an ``implausible`` fault."""
         p = self.plausibility
         assert p is not None
-        t1 = 0.5 * (sample.t_send + sample.t_recv)  # the reading was taken in between
+        # judged on the robot's time: a served twin whose physics trails the wall clock (a busy host) says
+        # how old its state is, and is late, not implausible
+        t1 = sample.t_state
         first: OdometrySample | None = None
         with self._lock:
             for s in reversed(self._samples):
-                if 0.5 * (s.t_send + s.t_recv) < t1 - p.window:
+                if s.t_state < t1 - p.window:
                     break
                 first = s
             sent = list(self._sent)
         if first is None or first is sample:
             return True
-        t0 = 0.5 * (first.t_send + first.t_recv)
+        t0 = first.t_state
         start = t0 - 5.0 * p.response
         k = next((j for j in range(len(sent) - 1, -1, -1) if sent[j][0] <= start), None)
         if t1 - t0 < 0.8 * p.window or k is None:

@@ -37,6 +37,12 @@ POWER = "/data/powermanagement"
 # system would give in a lab, and the server's real-time status.
 TRUTH = "/twin/truth"
 STATUS = "/twin/status"
+STATE_AGE = "X-Twin-State-Age"
+"""Twin-only response header of ``/data/odometry``: how long ago in real time [s] the state it reports was
+due (a served twin whose physics fell behind the wall clock on a busy host answers with an older state;
+a real robot's odometry is current and sends no such header)."""
+MAX_STATE_AGE = 2.0
+"""Largest `STATE_AGE` accepted in [s] (a served twin restarts its clock 1 s behind)."""
 
 WATCHDOG = 0.2
 """The robot stops when no omnidrive command arrived for longer than this, in [s]."""
@@ -181,6 +187,21 @@ def parse_odometry(value: Any) -> OdometryReading:
     if seq < 0 or not float(seq).is_integer():
         raise ProtocolError("shape", f"odometry seq must be a non-negative integer, got {value[6]!r}")
     return OdometryReading(*(float(v) for v in arr[:6]), seq=int(seq))
+
+
+def parse_state_age(value: str | None) -> float:
+    """The `STATE_AGE` header in [s]: 0 when absent (a real robot); a number in [0, `MAX_STATE_AGE`]."""
+    if value is None:
+        return 0.0
+    try:
+        age = float(value)
+    except ValueError:
+        msg = f"{STATE_AGE} must be a number of seconds, got {value[:40]!r}"
+        raise ProtocolError("malformed", msg) from None
+    if not 0.0 <= age <= MAX_STATE_AGE:  # (NaN fails too)
+        raise ProtocolError("not_finite" if not math.isfinite(age) else "shape",
+                            f"{STATE_AGE} must be in [0, {MAX_STATE_AGE:g}] s, got {value[:40]!r}")
+    return age
 
 
 def parse_bumper(value: Any) -> bool:

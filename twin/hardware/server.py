@@ -1109,6 +1109,11 @@ class TwinServer:
             protocol.STATUS: lambda: asdict(self.stats()),
             "/twin/timefactor": lambda: {"factor": self._factor},
         }
+        if path == protocol.ODOMETRY and not self._paused:
+            # how old the state is in real time: a physics thread starved by a busy host answers late
+            # states, and a client judging motion against its own clock must know (`protocol.STATE_AGE`)
+            age = min(max(time.perf_counter() - s.due_time, 0.0), RESYNC_LAG)
+            return json_response([*s.odometry, s.seq], headers={protocol.STATE_AGE: f"{age:.6f}"})
         return json_response(table[path]())
 
     def _cam0(self) -> Response | concurrent.futures.Future[Response]:
