@@ -39,7 +39,7 @@ def _run(duration: float, busy: int, out: Path) -> dict:
             p.kill()
             p.wait()
     cmds = RunLog.load(out / "real" / "commands")
-    t = cmds["t"][(cmds["failsafe"] == 0) & (cmds["ok"] == 1)]
+    t = cmds["t"][(cmds["failsafe"] == 0) & (cmds["ok"] == 1) & (cmds["t"] >= 0)]  # the run itself
     gaps = np.diff(t) * 1e3
     return {"p50": np.percentile(gaps, 50), "p99": np.percentile(gaps, 99), "max": gaps.max(), "n": len(t),
             "fault": None if res.fault is None else res.fault.kind, "wheel_faults": len(res.faults_detected),

@@ -40,8 +40,11 @@ def _status(url: str) -> dict:
 
 
 def _setpoint_intervals(run_dir) -> np.ndarray:
+    """Intervals [s] between the acknowledged set points of the run (from its time 0: before it the robot
+    stands on zero while the control stack is built, which on a loaded machine can hold the interpreter
+    for a quarter of a second; nothing moves then)."""
     cmds = RunLog.load(run_dir / "real" / "commands")
-    t = cmds["t"][(cmds["failsafe"] == 0) & (cmds["ok"] == 1)]
+    t = cmds["t"][(cmds["failsafe"] == 0) & (cmds["ok"] == 1) & (cmds["t"] >= 0)]
     return np.diff(t)
 
 
@@ -89,9 +92,15 @@ def test_a_600_ms_link_delay_lets_no_late_motion_command_restart_the_robot(tmp_p
     # the robot's watchdog stopped it while the link held the commands
     assert status["watchdog_stops"] >= 1
     # at most one motion command after the delay began: the one sent before its answer was overdue
-    # (the API has no timestamp: nothing can stop that one); the client sent zeros only from then on
+    # (the API has no timestamp: nothing can stop that one); the client sent zeros only from the moment
+    # the first answer was overdue (its send time + its timeout, on the client's clock: monotonic - epoch)
     assert len(motion) <= 1
-    assert all(c.received < onset[0] + 0.1 + 0.05 for c in motion)
+    cmds = RunLog.load(res.run_dir / "real" / "commands")
+    lost = (cmds["ok"] == 0) & (cmds["failsafe"] == 0)
+    assert lost.any()
+    overdue = res.epoch + res.start + float(np.min(cmds["t"][lost] + cmds["rtt"][lost]))
+    assert all(c.received < overdue for c in motion), ([c.received - onset[0] for c in motion],
+                                                       overdue - onset[0])  # fmt: skip
     # the zero arrived after every motion command, and the client says so (it was acknowledged)
     zeros = [c for c in after if not any(c.twist)]
     assert zeros and zeros[-1].delivered >= max((c.delivered for c in motion), default=0.0)

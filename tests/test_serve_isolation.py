@@ -53,12 +53,13 @@ def test_a_flood_on_one_robot_leaves_the_others_on_real_time():
         proc.kill()
     summary = json.loads(out)
     assert len(set(summary["processes"])) == 3  # three robots, three processes
-    assert during[0]["requests"] > 2000, during[0]["requests"]  # robot 0 was flooded
+    # robot 0 was flooded: over 1000 requests in its 6 s (a mirror client sends 70/s; the flood asks for
+    # 1000/s, a loaded machine answers fewer)
+    assert during[0]["requests"] > 1000, during[0]["requests"]
     for s in during[1:]:
-        # the last 5 s of steps (LAG_WINDOW) were all under the flood. The target is 20 ms; on two
-        # cores shared with other work the flooded robot's process and this test still take a core from
-        # time to time (wake_p99: waiting for a CPU, not for the interpreter), measured 21-28 ms here,
-        # against 644-795 ms when the three shared one process
-        assert s["lag_p99"] < 0.050, {k: s[k] for k in ("lag_p99", "wake_p99", "step_time_p99")}
+        # the last 5 s of steps (LAG_WINDOW) were all under the flood: the 20 ms. Measured beside
+        # four busy loops of other sessions: 11-13 ms with each robot in a session of its own (autogroup),
+        # 39-79 ms with the three in one session, 644-795 ms with the three in one process
+        assert s["lag_p99"] < 0.020, {k: s[k] for k in ("lag_p99", "wake_p99", "step_time_p99")}
         assert s["watchdog_stops"] == 0
     assert [r["requests"] > 0 for r in summary["robots"]] == [True, True, True]
