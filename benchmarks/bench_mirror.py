@@ -2,7 +2,7 @@
 to the robot (`twin serve` in its own process), idle vs beside two busy loops; and, with ``--soak S``, an
 S-second healthy mirror run beside a busy loop counting false alarms (link faults and wheel faults).
 
-    python benchmarks/bench_mirror.py [--duration 10] [--soak 600]
+    python benchmarks/bench_mirror.py [--duration 10] [--soak 600]   (--duration 0: the soak only)
 """
 
 from __future__ import annotations
@@ -29,8 +29,9 @@ def _run(duration: float, busy: int, out: Path) -> dict:
 
     loops = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(busy)]
     try:
-        cfg = resolve(None, {"estimator.source": "odometry", "estimator.noise": 0.0, "run.duration": duration,
-                             "reference.params": {"period": max(45.0, duration)}})  # fmt: skip
+        # (the lemniscate repeats every 45 s: a soak drives the figure eight at full speed throughout)
+        keys = {"estimator.source": "odometry", "estimator.noise": 0.0, "run.duration": duration}
+        cfg = resolve(None, keys)
         with served("--start", *map(str, PAPER_X0)) as srv:
             res = run_mirror(srv.url, cfg, out, record=False)
         summary = srv.summary
@@ -44,7 +45,7 @@ def _run(duration: float, busy: int, out: Path) -> dict:
     return {"p50": np.percentile(gaps, 50), "p99": np.percentile(gaps, 99), "max": gaps.max(), "n": len(t),
             "fault": None if res.fault is None else res.fault.kind, "wheel_faults": len(res.faults_detected),
             "watchdog_stops": summary["watchdog_stops"], "twin_lag_max": res.twin_lag["max"],
-            "closest_call": res.closest_call}  # fmt: skip
+            "closest_call": res.closest_call, "robot_age_max": res.robot_state_age["max"]}  # fmt: skip
 
 
 def main() -> None:
@@ -53,11 +54,12 @@ def main() -> None:
     ap.add_argument("--soak", type=float, default=0.0)
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
-        cases = (("idle", 0), ("2 busy loops", 2))
+        cases = (("idle", 0), ("2 busy loops", 2)) if a.duration > 0 else ()
         rows = {name: _run(a.duration, busy, Path(d) / name) for name, busy in cases}
-        print(f"mirror command interval (20 Hz set point, {a.duration:g} s runs)")
-        print(f"{'':<14}{'p50 ms':>8}{'p99 ms':>8}{'max ms':>8}{'sent':>6}  fault  wheel faults  "
-              "watchdog stops  twin lag max  closest call")
+        if rows:
+            print(f"mirror command interval (20 Hz set point, {a.duration:g} s runs)")
+            print(f"{'':<14}{'p50 ms':>8}{'p99 ms':>8}{'max ms':>8}{'sent':>6}  fault  wheel faults  "
+                  "watchdog stops  twin lag max  closest call")
         for name, r in rows.items():
             print(f"{name:<14}{r['p50']:8.1f}{r['p99']:8.1f}{r['max']:8.1f}{r['n']:6d}  {r['fault']!s:<6}"
                   f" {r['wheel_faults']:12d}  {r['watchdog_stops']:14d}  {r['twin_lag_max'] * 1e3:9.0f} ms"
@@ -67,7 +69,9 @@ def main() -> None:
             alarms = (r["fault"] is not None) + r["wheel_faults"]
             print(f"soak {a.soak:g} s beside a busy loop: {alarms} false alarms (fault {r['fault']}, "
                   f"{r['wheel_faults']} wheel faults), {r['watchdog_stops']} watchdog stops, command "
-                  f"interval p99 {r['p99']:.1f} ms, closest call {r['closest_call']:.2f} (alarm > 1)")
+                  f"interval p99 {r['p99']:.1f} ms, max {r['max']:.1f} ms, closest call "
+                  f"{r['closest_call']:.2f} (alarm > 1), robot state age max "
+                  f"{r['robot_age_max'] * 1e3:.0f} ms")
 
 
 if __name__ == "__main__":

@@ -63,3 +63,43 @@ def test_a_flood_on_one_robot_leaves_the_others_on_real_time():
         assert s["lag_p99"] < 0.020, {k: s[k] for k in ("lag_p99", "wake_p99", "step_time_p99")}
         assert s["watchdog_stops"] == 0
     assert [r["requests"] > 0 for r in summary["robots"]] == [True, True, True]
+
+
+def _running(pid: int) -> bool:
+    """The process exists and is no zombie (Linux's /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_the_robots_processes_end_with_the_server_even_when_it_is_killed():
+    """The robots run in sessions of their own (their own CPU share), so no terminal signal reaches them:
+    SIGKILL to ``twin serve --robots 2`` must still end both robots' processes."""
+    import os
+    import signal
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "twin.cli", "serve", "--port", "0", "--robots", "2", "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        urls = re.findall(r"http://127\.0\.0\.1:\d+", proc.stderr.readline())
+        assert len(set(urls)) == 2 and all(requests.get(u + protocol.ODOMETRY, timeout=5).ok for u in urls)
+        with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
+            children = [int(p) for p in f.read().split()]
+        assert len(children) == 2 and all(os.getsid(c) == c != os.getsid(proc.pid) for c in children)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while any(_running(c) for c in children):
+            assert time.monotonic() < deadline, "a robot's process outlived the killed server"
+            time.sleep(0.1)
+        for u in urls:
+            with pytest.raises(requests.ConnectionError):
+                requests.get(u + protocol.ODOMETRY, timeout=2)
+    finally:
+        proc.kill()
+        proc.communicate()

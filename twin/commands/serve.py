@@ -292,9 +292,11 @@ def _serve_processes(args: argparse.Namespace, out: Any, duration: float | None)
     def _terminate(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
 
-    previous = None
+    # the robots are in sessions of their own, so a closed terminal (SIGHUP) reaches only this process:
+    # it stops them like SIGTERM does
+    previous: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _terminate)
+        previous = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGTERM, signal.SIGHUP)}
     interrupted = False
     errors: list[str] = []
     try:
@@ -305,7 +307,7 @@ def _serve_processes(args: argparse.Namespace, out: Any, duration: float | None)
                 # as desktop Linux does) a robot's clients then eat only that robot's share
                 procs.append(subprocess.Popen(_child_argv(args, port, duration), stdin=subprocess.DEVNULL,
                                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                              start_new_session=True))
+                                              start_new_session=True, preexec_fn=_die_with_parent))
             for i, proc in enumerate(procs):  # fmt: skip
                 urls.append(_child_url(proc, i))
             for i, proc in enumerate(procs):
@@ -335,8 +337,8 @@ def _serve_processes(args: argparse.Namespace, out: Any, duration: float | None)
             if p.poll() is None:
                 p.kill()
                 p.communicate()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     stat_keys = RealTimeStats.__dataclass_fields__
     robots = [{k: v for k, v in d.items() if k in stat_keys} for d in summaries]
     first = summaries[0]
@@ -350,6 +352,16 @@ def _serve_processes(args: argparse.Namespace, out: Any, duration: float | None)
             f"{r['requests']} requests, {r['commands']} commands, {r['watchdog_stops']} watchdog stops"
         )
     return Summary("\n".join(lines), data)
+
+
+def _die_with_parent() -> None:
+    """In a robot's process before it starts (Linux): SIGTERM when this process ends, even by SIGKILL."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the robots stop with --duration or by hand
+        pass
 
 
 def _child_url(proc: subprocess.Popen, i: int) -> str:
