@@ -156,4 +156,10 @@ def test_a_healthy_mirror_beside_a_busy_loop_raises_no_alarm(tmp_path):
         busy.wait()
     assert res.fault is None and res.faults_detected == [], (res.fault, res.faults_detected)
     assert status["watchdog_stops"] == 0
-    assert res.comparison["true"]["final_error"]["position"] < 0.05
+    # the twin mirrored the whole run, to what the machine's delays allow (as test_mirror.py's: the served
+    # physics lagging or a command arriving late shifts the robot by speed x delay; beside four more busy
+    # loops the final error reached 2.8 cm with command round trips up to 0.29 s, once above a fixed 5 cm)
+    twin = RunLog.load(res.run_dir / "twin")
+    assert twin["t"][-1] >= 12.0 - 0.011 and res.live["compared"] > 100
+    delay = status["max_lag"] + res.command_rtt["max"]
+    assert res.comparison["true"]["final_error"]["position"] < 0.04 + 0.5 * delay, (res.comparison, delay)
