@@ -112,15 +112,15 @@ def run(args: argparse.Namespace) -> Summary:
         f"omnidrive p50 {c_rtt['p50'] * 1e3:.1f} ms"
         + (f"; {result.counts['retries']} lost answers retried" if result.counts.get("retries") else ""),
     ]
-    lag, live = result.twin_lag, result.live
+    lag, live_cmp = result.twin_lag, result.live
     if lag:
         behind = lag.get("max", 0.0) > 0.1
         text = (f"  twin         replayed in its own process; lag behind the robot max "
                 f"{lag['max'] * 1e3:.0f} ms, {lag['final'] * 1e3:.0f} ms when the robot stopped")  # fmt: skip
         if behind:
             text += " (it fell behind and caught up after the run; the robot's commands never waited)"
-        if live.get("compared"):
-            text += f"; live odometry deviation max {_cm(live.get('max_deviation'))}"
+        if live_cmp.get("compared"):
+            text += f"; live odometry deviation max {_cm(live_cmp.get('max_deviation'))}"
         lines.append(text)
     age = result.robot_state_age
     if age.get("n") and age["max"] > 0.02:  # a served twin that trailed the wall clock (a busy host)
