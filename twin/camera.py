@@ -30,6 +30,9 @@ HIDDEN = ("front_visual",)
 the model (the real robot has none); 3-9 cm in front of the lens it would fill the lower third of the
 image, and being coplanar with the plate it flickers there."""
 
+PLAIN_OFF = ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX")
+"""What a ``plain`` renderer leaves out."""
+
 
 class RenderError(Exception):
     """Rendering failed. ``setup``: this machine lacks something (an OpenGL backend, Pillow) and every
@@ -55,10 +58,13 @@ class CameraRenderer:
 
     The GL context is made by the first frame and belongs to the thread that made it: call every method
     from that one thread. It takes ``model`` over (the `HIDDEN` geoms become transparent in it): give it a
-    copy of a model that steps.
+    copy of a model that steps. ``plain``: no shadows, reflections or skybox (`PLAIN_OFF`), what the
+    marker fixes render: on Mesa's CPU renderer the shadow pass alone is 3/4 of a frame (640 × 480: 69 ms
+    with them, 15 ms without), and the detector's adaptive threshold does not need them.
     """
 
-    def __init__(self, model: Any, size: tuple[int, int] = SIZE, camera: str = CAMERA) -> None:
+    def __init__(self, model: Any, size: tuple[int, int] = SIZE, camera: str = CAMERA, *,
+                 plain: bool = False) -> None:  # fmt: skip
         import mujoco
 
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
@@ -70,6 +76,7 @@ class CameraRenderer:
         self.data = mujoco.MjData(model)
         self.size = size
         self.camera = camera
+        self.plain = plain
         self._renderer: Any = None
 
     def _context(self) -> Any:
@@ -114,6 +121,9 @@ class CameraRenderer:
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_camlight(self.model, d)
         r.update_scene(d, camera=self.camera)
+        if self.plain:
+            for flag in PLAIN_OFF:
+                r.scene.flags[getattr(mujoco.mjtRndFlag, flag)] = False
         return r.render()
 
     def jpeg(self, qpos: np.ndarray, mocap_pos: np.ndarray | None = None,

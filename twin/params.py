@@ -213,6 +213,12 @@ class RobotParams:
             HD Pro Webcam C920, 78° diagonal on its 16:9 sensor (Logitech's data sheet), i.e. 70.4° ×
             43.3°; taken for the 4:3 image too (a 4:3 mode crops the sides of the 16:9 sensor; Logitech
             does not give the 4:3 modes' field).
+        camera_resolution: Width and height of the camera's image in [px] for the marker fixes
+            (`twin.markers`): 640 × 480, a 4:3 mode the C920 streams at 30 fps (Logitech's data sheet
+            lists 640 × 480 among its modes). With 43.3° vertical that is a focal length of 604 px and
+            55.9° horizontally. ``/cam0`` serves the same camera at `twin.camera.SIZE`.
+        camera_frame_rate: Frames per second the camera delivers in [1/s] (the C920's 30 fps). The
+            twin renders only the frames the marker estimator uses (`MarkerParams.fix_rate`).
     """
 
     wheel_angles_deg: tuple[float, float, float] = (60.0, 180.0, 300.0)
@@ -255,6 +261,8 @@ class RobotParams:
     camera_position: tuple[float, float, float] = (0.11, 0.0, 0.303)
     camera_pitch_deg: float = 0.0
     camera_fovy_deg: float = 43.3
+    camera_resolution: tuple[int, int] = (640, 480)
+    camera_frame_rate: float = 30.0
 
     def __post_init__(self) -> None:
         if len(self.wheels) != 3 or not all(isinstance(w, WheelParams) for w in self.wheels):
@@ -299,6 +307,11 @@ class RobotParams:
             raise ConfigError(f"camera_pitch_deg must be in [-90, 90], got {self.camera_pitch_deg!r}")
         if not 1.0 <= self.camera_fovy_deg <= 170.0:
             raise ConfigError(f"camera_fovy_deg must be in [1, 170], got {self.camera_fovy_deg!r}")
+        res = self.camera_resolution
+        if len(res) != 2 or not all(isinstance(v, int) and 16 <= v <= 4096 for v in res):
+            raise ConfigError(f"camera_resolution must be 2 integers in [16, 4096] [px], got {res!r}")
+        if not 0.0 < self.camera_frame_rate <= 1000.0:
+            raise ConfigError(f"camera_frame_rate must be in (0, 1000] [1/s], got {self.camera_frame_rate!r}")
         if not 0 < self.roller_radius < self.wheel_radius:
             raise ConfigError(
                 f"roller_radius must be in (0, wheel_radius = {self.wheel_radius}), got {self.roller_radius}"
@@ -396,3 +409,51 @@ class RobotParams:
 
 ROBOTINO4 = RobotParams()
 """The default Robotino 4."""
+
+
+@dataclass(frozen=True)
+class MarkerParams:
+    """The fiducial-marker pipeline (`twin.markers`, `twin.fusion`): markers, detector, fixes, filter.
+
+    Attributes:
+        dictionary: OpenCV ArUco dictionary of every marker (``cv2.aruco.DICT_4X4_50``: ids 0-49, the
+            smallest cells, so the farthest decoding for a given size).
+        size: Side of a wall marker's black square in [m] when a world does not give one (A4 print).
+        robot_marker_size: Side of the marker on a world robot's back in [m].
+        fix_rate: Frames per second turned into fixes in [1/s]; every other frame of the camera's 30
+            goes unused, so the twin does not render it.
+        latency: Time from a frame's exposure to its fix being usable in [s]: a 30-fps frame's readout and
+            USB transfer (33 ms) plus the detection on the robot's PC (tens of ms); an assumption, to be
+            measured on a robot. The filter applies a fix at the frame's time and replays the odometry
+            since (`twin.fusion.PoseEKF`).
+        min_side: A marker whose image side is shorter gives no fix, in [px]: below it the corner noise
+            (`corner_sigma`) makes the fix worse than the odometry; with 0.2 m markers at 604 px focal
+            length that is 6 m.
+        corner_sigma: Standard deviation of a detected corner in [px] (sub-pixel refinement on the
+            rendered image; measured by ``tests/test_markers.py``); the fix's covariance scales with it.
+        reprojection_gate: A marker whose corners reproject worse than this RMS in [px] after the pose fit
+            is an outlier and is dropped (the fit is redone without it).
+        innovation_gate: Mahalanobis distance² beyond which the filter rejects a fix (χ²(3), 99.9 %).
+        odometry_sigma: Odometry's translation error per metre travelled [m/m] (1σ; the lab's 5 cm/m).
+        heading_sigma: Heading error per radian turned [rad/rad] (1σ; gyro scale ±2 % before calibration).
+        heading_walk: Heading random walk of the gyro in [rad/√s] (1σ; the MPU6050's noise density).
+        position_walk: Position random walk in [m/√s] (1σ; a robot at rest is not perfectly still).
+    """
+
+    dictionary: str = "DICT_4X4_50"
+    size: float = 0.2
+    robot_marker_size: float = 0.15
+    fix_rate: float = 10.0
+    latency: float = 0.1
+    min_side: float = 20.0
+    corner_sigma: float = 0.3
+    reprojection_gate: float = 2.0
+    innovation_gate: float = 16.27
+    odometry_sigma: float = 0.05
+    heading_sigma: float = 0.02
+    heading_walk: float = 0.001
+    position_walk: float = 0.001
+
+
+MARKERS = MarkerParams()
+"""The default marker pipeline."""

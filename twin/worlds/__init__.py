@@ -1,10 +1,11 @@
-"""Worlds as data (walls, boxes, cylinders, moving obstacles, other robots) and their MuJoCo scene."""
+"""Worlds as data (walls, boxes, cylinders, moving obstacles, robots, markers) and their MuJoCo scene."""
 
 from twin.worlds.world import (
     BUILTIN_WORLDS,
     SHAPES,
     Box,
     Cylinder,
+    Marker,
     MovingObstacle,
     OtherRobot,
     Wall,
@@ -20,6 +21,7 @@ __all__ = [
     "SHAPES",
     "Box",
     "Cylinder",
+    "Marker",
     "MovingObstacle",
     "OtherRobot",
     "Wall",

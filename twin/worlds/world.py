@@ -2,7 +2,8 @@
 
 A :class:`World` is a frozen value: the room's ``bounds`` (the region the robot's *centre* may use, like the
 MPC's position box), the static ``walls`` and ``obstacles``, the ``moving`` obstacles that follow a path
-at a speed, other ``robots`` that follow their own reference, and the task's ``start`` and ``goal``.
+at a speed, other ``robots`` that follow their own reference, the fiducial ``markers`` on walls and posts
+(`twin.markers`), and the task's ``start`` and ``goal``.
 Worlds load from TOML (``[world]`` table, see ``twin/assets/worlds/*.toml``) or a Python dict with
 :func:`world_from_dict`; :func:`load_world` also knows the built-ins ``lab``, ``box`` and ``clutter``.
 Bad input raises a one-line :class:`~twin.errors.ConfigError` naming the dotted key, e.g.
@@ -27,7 +28,7 @@ from shapely.geometry.base import BaseGeometry
 
 from twin._validate import finite_float, finite_vector, positive
 from twin.errors import ConfigError
-from twin.params import ROBOTINO4
+from twin.params import MARKERS, ROBOTINO4
 from twin.types import Pose2D
 
 WORLDS_DIR = Path(__file__).resolve().parent.parent / "assets" / "worlds"
@@ -87,6 +88,39 @@ Shape = Box | Cylinder
 ORIGIN = Pose2D(0.0, 0.0, 0.0)
 
 
+PLATE_THICKNESS = 0.002
+"""Thickness of a marker's plate in [m]: its face stands this far in front of the surface it is on (a
+face flush with a wall's would flicker against it), thin enough that its edges stay under 0.2 px at 1 m
+seen at 45°."""
+
+
+@dataclass(frozen=True)
+class Marker:
+    """A square ArUco marker standing upright (on a wall, a post, a box's face).
+
+    ``position`` (x, y, z) [m] is the point of the surface its centre is stuck on, ``yaw`` [rad] the
+    direction its face looks in (its outward normal in the floor plane), ``size`` [m] the side of its black
+    square (the printed sheet adds a white margin of one cell and stands `PLATE_THICKNESS` proud of the
+    surface). ``id`` is its number in `MarkerParams.dictionary`.
+    """
+
+    id: int
+    position: tuple[float, float, float]
+    yaw: float
+    size: float = MARKERS.size
+
+    def corners(self) -> np.ndarray:
+        """The black square's corners (4, 3) [m] in the detector's order: top left, top right, bottom
+        right, bottom left as seen by someone facing the marker."""
+        n = np.array([math.cos(self.yaw), math.sin(self.yaw), 0.0])
+        right = np.array([-n[1], n[0], 0.0])  # a viewer looks along -n; its right is (-n) × z
+        up = np.array([0.0, 0.0, 1.0])
+        h = 0.5 * self.size
+        c = np.asarray(self.position, dtype=float) + PLATE_THICKNESS * n
+        top = [c + h * (s * right + up) for s in (-1, 1)]
+        return np.array(top + [c + h * (s * right - up) for s in (1, -1)])
+
+
 @dataclass(frozen=True)
 class MovingObstacle:
     """A box or cylinder travelling along ``path`` (waypoints [m]) at ``speed`` [m/s].
@@ -129,6 +163,9 @@ class OtherRobot:
     options: Mapping[str, Any] = field(default_factory=dict)
     radius: float = ROBOTINO4.body_radius
     height: float = ROBOTINO4.body_height
+    marker: int | None = None
+    """Id of the ArUco marker on its back (`MarkerParams.robot_marker_size`, facing backwards at the
+    camera's height), None for none."""
 
     def reference(self):
         from twin.planning.references import make_reference
@@ -151,6 +188,7 @@ class World:
     robots: tuple[OtherRobot, ...] = ()
     start: Pose2D = ORIGIN
     goal: Pose2D | None = None
+    markers: tuple[Marker, ...] = ()
 
     def footprints(self) -> list[Polygon]:
         """Static footprints (walls, then obstacles) as polygons [m]."""
@@ -180,7 +218,7 @@ class World:
     def with_obstacles(self, extra: Sequence[Shape]) -> World:
         """The same world with ``extra`` static obstacles added (e.g. sensed ones for replanning)."""
         return World(self.name, self.bounds, self.walls, self.obstacles + tuple(extra), self.moving,
-                     self.robots, self.start, self.goal)
+                     self.robots, self.start, self.goal, self.markers)
 
     def validate(self, radius: float = ROBOTINO4.body_radius) -> World:
         """Check that the start and goal are inside the bounds and clear of every footprint by ``radius``."""
@@ -288,8 +326,12 @@ def world_to_dict(world: World) -> dict[str, Any]:
         "obstacles": [_shape_dict(o) for o in world.obstacles],
         "moving": [{**_shape_dict(m.shape, False), "path": [list(p) for p in m.path], "speed": m.speed,
                     "loop": m.loop, "start_time": m.start_time} for m in world.moving],
-        "robots": [{"trajectory": r.trajectory, "options": dict(r.options)} for r in world.robots],
+        "robots": [{"trajectory": r.trajectory, "options": dict(r.options),
+                    **({"marker": r.marker} if r.marker is not None else {})} for r in world.robots],
     }
+    if world.markers:
+        w["markers"] = [{"id": m.id, "position": list(m.position), "yaw": m.yaw, "size": m.size}
+                        for m in world.markers]
     if world.goal is not None:
         w["goal"] = list(world.goal.as_array())
     return {"world": w}
@@ -358,13 +400,37 @@ def _list(d: Mapping[str, Any], key: str, where: str) -> list[Any]:
     return v
 
 
+MARKER_IDS = 50
+"""Ids in `MarkerParams.dictionary` (DICT_4X4_50: 0-49)."""
+
+
+def _marker_id(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < MARKER_IDS:
+        raise ConfigError(f"{name} must be an integer marker id in [0, {MARKER_IDS - 1}], got {value!r}")
+    return int(value)
+
+
+def _marker(d: Mapping[str, Any], where: str) -> Marker:
+    _check_keys(d, where, ("id", "position", "yaw", "size"))
+    pos = finite_vector(f"{where}.position", _get(d, "position", where), 3)
+    size = positive(f"{where}.size [m]", d.get("size", MARKERS.size))
+    if size > 2.0:
+        raise ConfigError(f"{where}.size must be in (0, 2] m, got {size!r}")
+    if pos[2] < 0.5 * size:
+        raise ConfigError(f"{where}.position z = {pos[2]} m puts the marker below the floor (size {size} m)")
+    marker_id = _marker_id(f"{where}.id", _get(d, "id", where))
+    yaw = finite_float(f"{where}.yaw [rad]", _get(d, "yaw", where))
+    return Marker(marker_id, (float(pos[0]), float(pos[1]), float(pos[2])), yaw, size)
+
+
 def world_from_dict(data: Mapping[str, Any], radius: float = ROBOTINO4.body_radius) -> World:
     """A validated :class:`World` from ``{"world": {...}}`` (the TOML layout) or the inner table."""
     if "world" in data and isinstance(data["world"], Mapping):
         _check_keys(data, "top level", ("world",))
         data = data["world"]
     w = "world"
-    _check_keys(data, w, ("name", "bounds", "walls", "obstacles", "moving", "robots", "start", "goal"))
+    _check_keys(data, w, ("name", "bounds", "walls", "obstacles", "moving", "robots", "start", "goal",
+                          "markers"))
     b = finite_vector(f"{w}.bounds", _get(data, "bounds", w), 4)
     if not (b[2] > b[0] and b[3] > b[1]):
         raise ConfigError(f"{w}.bounds = {b.tolist()} must be [xmin, ymin, xmax, ymax] with max > min")
@@ -395,16 +461,24 @@ def world_from_dict(data: Mapping[str, Any], radius: float = ROBOTINO4.body_radi
     robots = []
     for i, d in enumerate(_list(data, "robots", w)):
         key = f"{w}.robots[{i}]"
-        _check_keys(d, key, ("trajectory", "options"))
+        _check_keys(d, key, ("trajectory", "options", "marker"))
         opts = d.get("options", {})
         if not isinstance(opts, Mapping):
             raise ConfigError(f"{key}.options must be a table, got {opts!r}")
-        robot = OtherRobot(str(_get(d, "trajectory", key)), dict(opts))
+        marker = d.get("marker")
+        if marker is not None:
+            marker = _marker_id(f"{key}.marker", marker)
+        robot = OtherRobot(str(_get(d, "trajectory", key)), dict(opts), marker=marker)
         try:
             robot.reference()
         except ConfigError as e:
             raise ConfigError(f"{key}: {e}") from None
         robots.append(robot)
+    markers = [_marker(d, f"{w}.markers[{i}]") for i, d in enumerate(_list(data, "markers", w))]
+    ids = [m.id for m in markers] + [r.marker for r in robots if r.marker is not None]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise ConfigError(f"{w}.markers: marker id(s) {dup} used more than once (a fix needs unique ids)")
     goal = data.get("goal")
     world = World(
         name=str(data.get("name", "world")),
@@ -415,6 +489,7 @@ def world_from_dict(data: Mapping[str, Any], radius: float = ROBOTINO4.body_radi
         robots=tuple(robots),
         start=_pose(f"{w}.start", _get(data, "start", w)),
         goal=None if goal is None else _pose(f"{w}.goal", goal),
+        markers=tuple(markers),
     )
     return world.validate(radius)
 
