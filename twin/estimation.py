@@ -9,6 +9,8 @@ Sources:
     odometry  the robot-style dead reckoning (encoders, nominal r = 0.060 m): what a real Robotino
               would report, drift included (the twin's rollers roll on 0.0625 m, so it under-reads
               distance by about 4 %).
+    markers   odometry and the gyro fused with the camera's fiducial-marker fixes (`twin.fusion`); its
+              error comes out of the rendering, the detection and the filter, none is injected.
 
 Injected error: drawn afresh at every MPC iteration, independently per axis, from a seeded
 ``numpy.random.Generator``. The paper gives only the size, not the distribution; the default is
@@ -28,7 +30,7 @@ from twin._validate import choice, finite_vector, non_negative
 from twin.errors import ConfigError
 from twin.kinematics import unwrap_near
 
-SOURCES = ("truth", "odometry")
+SOURCES = ("truth", "odometry", "markers")
 DISTRIBUTIONS = ("uniform", "gaussian")
 PAPER_ERROR_BOUND = (0.05, 0.05, math.radians(2.0))
 """The paper's injected estimation error on (x [m], y [m], θ [rad])."""

@@ -322,6 +322,14 @@ def world_lines(s: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _markers_line(e: dict | None) -> str:
+    if not e:
+        return "  estimate: markers (odometry + gyro + camera fixes, EKF)"
+    return (f"  estimate: markers (odometry + gyro + camera fixes, EKF): {e['fixes']} fixes of {e['frames']} "
+            f"frames, longest gap {e['max_gap']:.1f} s; error RMS {e['rms_position'] * 100:.1f} cm, "
+            f"max {e['max_position'] * 100:.1f} cm, heading RMS {math.degrees(e['rms_heading']):.2f}°")
+
+
 def run(args: argparse.Namespace) -> Summary:
     if args.keys:
         from twin.schema import describe
@@ -371,7 +379,9 @@ def run(args: argparse.Namespace) -> Summary:
         f"twin run: {ctl.kind.upper()}-MPC on the {cfg.robot.plant} plant, {cfg.reference.kind}, "
         f"Ts {ctl.ts:g} s, Hp {ctl.horizon}, PID {cfg.pid_period:g} s, "
         f"{s['duration']:.1f} s simulated",
-        f"  estimate: {est.source} + injected error {noise}, seed {cfg.run.seed}",
+        f"  estimate: {est.source} + injected error {noise}, seed {cfg.run.seed}"
+        if est.source != "markers"
+        else _markers_line(s.get("estimation")),
         *_fmt_table(s),
     ]
     if est.noise > 0 and s.get("mse") is not None:

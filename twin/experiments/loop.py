@@ -132,7 +132,8 @@ class Experiment:
     robot: Robot
     reference: Any
     mpc: Any
-    estimator: StateEstimator
+    estimator: Any
+    """`twin.estimation.StateEstimator`, or `twin.fusion.MarkerEstimator` for ``markers``."""
     x0: np.ndarray
     duration: float
     observers: list[Any] = field(default_factory=list)
@@ -169,6 +170,9 @@ class Experiment:
         self._offsets = np.concatenate([[0.0], pid_offsets, self._horizon_offsets])
         self._uses_truth = self.config.estimator.source == "truth"
         self._estimator_reads = ("odometry", "truth") if self._uses_truth else ("odometry",)
+        self._observes = hasattr(self.estimator, "observe")  # it follows the robot between steps (markers)
+        if self._observes:
+            self._estimator_reads = ("odometry", "gyro")
         self._sample_reads: frozenset[str] | None = None
         self._update_reads()
         if self._uses_truth and "truth" not in self.robot.capabilities:
@@ -227,6 +231,8 @@ class Experiment:
         else:  # the avoidance layers' reference waits while the robot is held: sample as time goes
             ref_k = self.reference.sample(np.array([t_k]))[0]
         readings = robot.read(self._estimator_reads)
+        if self._observes:
+            self.estimator.observe(t_k, readings)
         truth = readings.truth.as_array() if self._uses_truth else None
         est = self.estimator.estimate(truth, readings.odometry.as_array(), heading_hint=float(ref_k[2])).pose
         self.estimate = est
@@ -484,9 +490,18 @@ def build(
         robot, reference, mpc, layers = _avoidance(config, world, robot, reference, mpc, n, settle)
     robot.reset(tuple(x0))
     est = config.estimator
-    estimator = StateEstimator(
-        est.source, scale=est.noise, distribution=est.distribution, seed=config.run.seed
-    )
+    estimator: Any
+    if est.source == "markers":
+        from twin.fusion import MarkerEstimator
+
+        plant = getattr(robot, "plant", None)
+        if plant is None or not hasattr(plant, "model"):
+            raise ConfigError("estimator.source = 'markers' needs the twin plant (robot.plant = 'twin')")
+        estimator = MarkerEstimator(plant, world, x0)
+    else:
+        estimator = StateEstimator(
+            est.source, scale=est.noise, distribution=est.distribution, seed=config.run.seed
+        )
     mpc.reset(np.zeros(3))
     if not math.isfinite(n * config.controller.ts):
         raise ConfigError(f"run length {duration!r} s is not finite")
@@ -500,6 +515,8 @@ def build(
         exp.monitor = WorldMonitor(world, plant, config.avoidance.goal_tolerance, goal_window=settle)
         exp.monitor.check_reference(planned_reference, n * config.controller.ts, config.pid_period)
         exp.add_observer(exp.monitor)
+    if hasattr(estimator, "observe"):
+        exp.add_observer(estimator)
     add_fault_layers(exp)
     return exp
 

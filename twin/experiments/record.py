@@ -317,6 +317,7 @@ def summarize(exp: Experiment, log: RunLog, steps: list[StepRecord]) -> dict[str
         odo = np.array([log["x_odom"][-1], log["y_odom"][-1], log["theta_odom"][-1]])
         out["final_pose"] = final.tolist()
         out["odometry_error_final"] = (odo - final).tolist()
+    out["estimation"] = estimation_report(exp, log, instants[:-1]) if has_truth else None
     out.update(world_report(exp))
     out["faults"] = fault_report(exp)
     sim = simulated_report(exp.robot)
@@ -339,6 +340,27 @@ def summarize(exp: Experiment, log: RunLog, steps: list[StepRecord]) -> dict[str
         "diagnosis_s": exp.diagnosis.cost if exp.diagnosis is not None else 0.0,
         "bookkeeping_s": wall - known,
     }
+    return out
+
+
+def estimation_report(exp: Experiment, log: RunLog, times: np.ndarray) -> dict[str, Any]:
+    """What the MPC saw against the truth at the MPC instants ``times``: ``rms_position``, ``max_position``
+    [m], ``rms_heading`` [rad]; with the ``markers`` source also ``fixes``, ``max_gap`` [s] (the longest time
+    without an applied fix) and the filter's σ (`twin.fusion.MarkerEstimator.report`)."""
+    idx = np.flatnonzero(np.isin(np.round(log["t"], 9), np.round(times, 9)))
+    e = np.hypot(log["x_est"][idx] - log["x_true"][idx], log["y_est"][idx] - log["y_true"][idx])
+    eth = wrap_angle(log["theta_est"][idx] - log["theta_true"][idx])
+    ok = np.isfinite(e)
+    out: dict[str, Any] = {
+        "rms_position": float(np.sqrt(np.mean(e[ok] ** 2))) if ok.any() else math.nan,
+        "max_position": float(np.max(e[ok])) if ok.any() else math.nan,
+        "rms_heading": float(np.sqrt(np.mean(eth[ok] ** 2))) if ok.any() else math.nan,
+        "fixes": None,
+        "max_gap": None,
+    }
+    report = getattr(exp.estimator, "report", None)
+    if report is not None:
+        out.update(report())
     return out
 
 
