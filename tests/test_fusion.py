@@ -53,3 +53,30 @@ def test_ekf_late_fix_replays_odometry():
     x = ekf.x.copy()
     assert not ekf.update(0.3, np.array([1.3, 0.0, 0.0]), np.diag([1e-6, 1e-6, 1e-6]))
     np.testing.assert_array_equal(ekf.x, x)
+
+
+def test_covered_marker_drops_fixes_and_sigma_grows():
+    # the robot drives slowly toward a marker; from t = 6 s a box stands between them: the fixes stop,
+    # the filter runs on odometry, and its σ grows from what the fixes had held it to
+    from twin.experiments import build
+
+    world = {
+        "bounds": [-4.0, -3.0, 0.0, 3.0], "start": [-2.5, 0.0, 0.0],
+        "walls": [{"start": [0.025, -3.0], "end": [0.025, 3.0], "height": 1.0}],
+        "markers": [{"id": 3, "position": [0.0, 0.0, 0.35], "yaw": math.pi},
+                    {"id": 4, "position": [0.0, 0.6, 0.35], "yaw": math.pi}],
+        "moving": [{"shape": "box", "half_size": [0.1, 0.5], "height": 1.0,
+                    "path": [[-1.0, -2.5], [-1.0, 0.3]], "speed": 1.4, "start_time": 4.0}],
+    }  # fmt: skip
+    cfg = ExperimentConfig().with_overrides({
+        "world": world, "estimator.source": "markers", "run.duration": 10.0, "reference.kind": "line",
+        "reference.params": {"start": [-2.5, 0.0], "end": [-1.6, 0.0], "speed": 0.09, "heading": "constant"},
+        "reference.x0": [-2.5, 0.0, 0.0]})  # fmt: skip
+    exp = build(cfg).run()
+    est = exp.estimator
+    t_fix = np.array([f.t for f in est.fixes])
+    trace = np.array(est.trace)  # (t, σx, σy, σθ)
+    assert np.sum(t_fix < 4.0) > 20  # 10 Hz while the view is clear
+    assert np.all(t_fix < 6.0), t_fix[t_fix >= 6.0]  # none once the box covers both markers
+    sx = lambda t: trace[np.argmin(np.abs(trace[:, 0] - t)), 1]  # noqa: E731
+    assert sx(9.9) > 1.5 * sx(5.0), (sx(5.0), sx(9.9))
