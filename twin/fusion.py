@@ -148,6 +148,7 @@ class MarkerEstimator:
         self.frames = 0
         self.render_time = 0.0
         self.trace: list[tuple[float, float, float, float]] = []  # (t, σx, σy, σθ)
+        self.track: list[np.ndarray] = []  # (t, filter x, y, θ, true x, y, θ): for the figure, never fed back
         self._last: tuple[float, np.ndarray, float] | None = None  # (t, odometry pose, gyro z)
 
     # ------------------------------------------------------------------------------------- observer
@@ -202,6 +203,8 @@ class MarkerEstimator:
                 self.fixes.append(fix)
         sd = np.sqrt(np.diag(self.ekf.P))
         self.trace.append((t, float(sd[0]), float(sd[1]), float(sd[2])))
+        truth = self.plant.pose()
+        self.track.append(np.array([t, *self.ekf.x, truth.x, truth.y, truth.theta]))
 
     # ------------------------------------------------------------------------------------ estimate
     def reset(self) -> None:

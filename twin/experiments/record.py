@@ -197,6 +197,10 @@ class RunRecorder:
         if self.run_dir is not None and exp.avoidance is not None:
             (self.run_dir / CONFIG_FILE).write_text(config_text(resolved_config(exp)))  # the length it ran
         summary = summarize(exp, log, self.steps)
+        if self.run_dir is not None and getattr(exp.estimator, "track", None):
+            from twin.viz.estimation import write_estimation_figure
+
+            write_estimation_figure(self.run_dir, exp.estimator, exp.world)
         summary["interrupted"] = interrupted
         summary["stopped"] = exp.stopped
         if self.run_dir is not None:
