@@ -80,8 +80,6 @@ class Loop:
         self.x = PAPER_X0.copy()
         self.u = np.zeros(3)
         self.k = 0
-        ext = getattr(self.mpc._solver, "_ext", None)  # OSQP's own timers (benchmark only)
-        self._info = (lambda: ext.info) if ext is not None else None
 
     def step(self) -> None:
         t = self.k * self.ts
@@ -94,9 +92,8 @@ class Loop:
             self.wall.append(res.solve_time)
             self.cpu.append(cpu)
             self.iterations.append(res.iterations)
-            if self._info is not None:
-                info = self._info()
-                self.osqp_time.append(info.update_time + info.solve_time)
+            if getattr(res, "solver_time", 0.0):  # OSQP's own update + solve (a baseline may lack it)
+                self.osqp_time.append(res.solver_time)
         self.fallbacks += not res.solved
         e = self.x - self.ref.sample(t)[0]
         e[2] = wrap_angle(e[2])

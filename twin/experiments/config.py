@@ -204,7 +204,7 @@ class ControllerConfig(MPCConfig):
         optional=True,
         doc="robust: estimation error bound (None: the injected error's, estimator.noise × paper)",
     )
-    kind: str = param("lpv", choices=CONTROLLERS, doc="lpv, nominal (θ frozen) or robust (§4)")
+    kind: str = param("lpv", choices=CONTROLLERS, doc="lpv, nominal (θ frozen), robust (§4), nmpc (RTI)")
 
     def check(self) -> None:
         super().check()

@@ -106,8 +106,9 @@ class TolerantMPC:
     """The configured MPC with the tolerance's run-time changes in front (an `Experiment.mpc`).
 
     ``heading_row`` set: the reference's θ is replaced by `constrained_heading`. ``ramped`` rows are
-    tightened along the horizon from the previous command (module docstring). Everything else is the
-    inner MPC's (``reset``, ``lock_wheel``, ``family``, ...).
+    tightened along the horizon from the previous command (module docstring). The inner MPC is used
+    through the controller contract only (`twin.control.mpc.contract.Controller`: ``set_wheel_limits``,
+    ``set_rows``, ``set_row_matrix``, ``solve``), so any MPC of the twin fits, the nonlinear one too.
     """
 
     def __init__(self, inner: Any, ts: float, du_max: np.ndarray, rim_limit: float) -> None:
@@ -118,7 +119,7 @@ class TolerantMPC:
         self.heading_row: np.ndarray | None = None
         self.wheel_caps = np.full(3, np.inf)  # the final rim-speed limit per wheel [m/s] (0 locked)
         self.degraded: np.ndarray | None = None  # g of a free wheel, or None
-        self._has_wheel_rows = getattr(getattr(inner, "problem", None), "wheels", None) is not None
+        self._has_wheel_rows = bool(inner.has_wheel_rows)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.inner, name)
@@ -138,7 +139,7 @@ class TolerantMPC:
         if self.degraded is not None:
             g = self.degraded
             lim = np.maximum(0.0, abs(float(g @ u_prev)) - steps[:, 0] * 0.9 * float(self.du @ np.abs(g)))
-            self.inner.family(DEGRADED_FAMILY).set_bounds(-lim[:, None], lim[:, None])
+            self.inner.set_rows(DEGRADED_FAMILY, -lim[:, None], lim[:, None])
         if self.heading_row is not None:
             x_ref = np.array(x_ref, dtype=float)
             x_ref[:, 2] = constrained_heading(float(x0[2]), x0[:2], x_ref[:, :2], self.ts, self.heading_row)
@@ -208,7 +209,7 @@ class ToleranceStrategy:
                 action += f"; wheel {d.wheel} PID off (no stall torque)"
         elif d.kind == "free" and mpc._has_wheel_rows:
             g = free_wheel_row(i)
-            mpc.inner.family(DEGRADED_FAMILY).set_matrix(g[None, :])
+            mpc.inner.set_row_matrix(DEGRADED_FAMILY, g[None, :])
             mpc.degraded = g
             mpc.heading_row = g
             action = f"g_{d.wheel} u = 0 (free-wheel model); heading follows the constraint"

@@ -7,7 +7,7 @@ from typing import Any
 from twin.estimation import PAPER_ERROR_BOUND
 from twin.schema import Section, param
 
-CONTROLLERS = ("lpv", "nominal", "robust")
+CONTROLLERS = ("lpv", "nominal", "robust", "nmpc")
 LPV_SCHEDULES = ("midpoint", "start")
 
 MAX_HALF_PLANE_SLOTS = 64  # a sanity bound: each slot adds Hp rows to every solve

@@ -51,7 +51,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -59,34 +58,10 @@ import osqp
 
 from twin._validate import finite_vector
 from twin.control.mpc.config import MPCConfig
+from twin.control.mpc.contract import MPCResult
 from twin.control.mpc.problem import MPCProblem, unwrap_reference
-from twin.control.qp import NU, NX, ConstraintFamily, HalfPlanes, WheelSpeedLimits, rollout
+from twin.control.qp import NU, NX, ConstraintFamily, HalfPlanes, LinearRows, WheelSpeedLimits, rollout
 from twin.errors import ConfigError
-
-
-@dataclass(frozen=True)
-class MPCResult:
-    """One MPC step's outcome.
-
-    Attributes:
-        u: Command to apply now, local twist (vx, vy, ω) in [m/s, m/s, rad/s], (3,).
-        u_plan: Planned inputs u(0..Hp-1|k), (Hp, 3); ``u_plan[0] == u``.
-        predicted: Predicted global states x(0..Hp|k) in [m, m, rad], (Hp+1, 3); θ continuous from x0.
-        status: OSQP's status text, or "shifted" / "stopping" detail in fallback.
-        solved: True only when OSQP solved this step's QP.
-        mode: "solved", "shifted" or "stopping".
-        solve_time: Wall time of this call in [s] (building the vectors, OSQP update and solve).
-        iterations: OSQP iterations of this step (0 when no QP was solved, e.g. non-finite input).
-    """
-
-    u: np.ndarray
-    u_plan: np.ndarray
-    predicted: np.ndarray
-    status: str
-    solved: bool
-    mode: str
-    solve_time: float
-    iterations: int = 0
 
 
 def _toward_zero(u: np.ndarray, du_min: np.ndarray, du_max: np.ndarray, steps: int) -> np.ndarray:
@@ -100,6 +75,7 @@ def _toward_zero(u: np.ndarray, du_min: np.ndarray, du_max: np.ndarray, steps: i
 
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+_sum = np.add.reduce  # ndarray.sum's Python wrapper costs more than the sum at these sizes
 
 
 class _Solver:
@@ -138,9 +114,9 @@ class _Solver:
 
     def solve(
         self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, ax: np.ndarray | None
-    ) -> tuple[np.ndarray, str, int, int]:
+    ) -> tuple[np.ndarray, str, int, int, float, float]:
         """Update ``q, l, u`` (and, when given, A's values ``ax`` at the reserved CSC positions), solve,
-        and return ``(x, status text, status value, iterations)``."""
+        and return ``(x, status text, status value, iterations, objective, solver time [s])``."""
         ext = self._ext
         if ext is None:
             if ax is None:
@@ -148,17 +124,33 @@ class _Solver:
             else:
                 self.osqp.update(q=q, l=lo, u=hi, Ax=ax, Ax_idx=self._ax_idx)
             res = self.osqp.solve(raise_error=False)
-            return np.asarray(res.x), str(res.info.status), int(res.info.status_val), int(res.info.iter)
+            info = res.info
+            return (
+                np.asarray(res.x),
+                str(info.status),
+                int(info.status_val),
+                int(info.iter),
+                float(info.obj_val),
+                float(info.update_time + info.solve_time),
+            )
         ext.update_data_vec(q=q, l=lo, u=hi)
         if ax is not None:
             ext.update_data_mat(P_x=None, P_i=None, A_x=ax, A_i=self._ax_idx)
         ext.solve()
         info = ext.info
-        return np.array(ext.solution.x), str(info.status), int(info.status_val), int(info.iter)
+        return (
+            np.array(ext.solution.x),
+            info.status,
+            info.status_val,
+            info.iter,
+            info.obj_val,
+            info.update_time + info.solve_time,
+        )
 
 
 class _MPC:
-    """Common machinery: the OSQP problem, the status check and the fallback."""
+    """Common machinery: the OSQP problem, the status check, the fallback and the contract's setters
+    (:class:`twin.control.mpc.contract.Controller`)."""
 
     name = ""
     track_theta = True
@@ -173,7 +165,7 @@ class _MPC:
         """Args:
         config: The MPC configuration.
         families: Extra constraint families, appended to the QP after the standard ones (each instance
-            belongs to one controller); reach them with :meth:`family`.
+            belongs to one controller); reach them with :meth:`set_rows` / :meth:`set_row_matrix`.
         jacobian: J (3, 3) of the wheel rows [m/s per (m/s, m/s, rad/s)]; default the Robotino 4's.
         """
         if not isinstance(config, MPCConfig):
@@ -183,18 +175,24 @@ class _MPC:
         """The composed QP (:class:`twin.control.mpc.problem.MPCProblem`); ``.qp.qp()`` is a snapshot."""
         self.layout = self.problem.layout
         hp = config.horizon
+        self._hp = hp
         self._u_min = np.array(config.u_min)
         self._u_max = np.array(config.u_max)
         self._du_min = np.array(config.du_min)
         self._du_max = np.array(config.du_max)
         self._shift_limit = min(config.fallback_steps, hp - 1)
         self._midpoint = config.lpv_schedule == "midpoint"
+        self._states = self.layout.states
+        self._inputs = self.layout.inputs
+        self._qw = np.tile(self.problem.cost.q_diag, hp)  # the cost's weights on x(1..Hp), flat
+        self._rate_lo0 = self.problem.rates.block.lo[0:NU]
+        self._rate_hi0 = self.problem.rates.block.hi[0:NU]
         qp = self.problem.qp
         self._solver = _Solver(qp.P, qp.a_matrix(), qp.lo, qp.hi, qp.reserved_index, config.osqp_settings())
         qp.take_a_update()  # the set-up A holds the current values
         self.reset()
 
-    # -- public ---------------------------------------------------------------------------------------
+    # -- the contract -----------------------------------------------------------------------------------
     def reset(self, u_prev: np.ndarray | None = None) -> None:
         """Forget the previous plan (and the nominal's θ0); ``u_prev`` (3,) seeds the warm start."""
         u0 = np.zeros(NU) if u_prev is None else finite_vector("u_prev", u_prev, NU)
@@ -216,46 +214,73 @@ class _MPC:
             u_prev: Last applied command (vx, vy, ω) in [m/s, m/s, rad/s], (3,); Δu(0|k) is measured from it.
         """
         t0 = time.perf_counter()
-        hp = self.config.horizon
+        hp = self._hp
         x0 = np.asarray(x0, dtype=float)
         x_ref = np.asarray(x_ref, dtype=float)
+        u_prev = np.asarray(u_prev, dtype=float)
         if x0.shape != (NX,):
             raise ConfigError(f"x0 must have shape (3,), got {x0.shape}")
         if x_ref.shape != (hp, NX):
             raise ConfigError(f"x_ref must have shape ({hp}, 3) (one row per x(1..Hp|k)), got {x_ref.shape}")
-        u_prev = finite_vector("u_prev", u_prev, NU)
-        # A sum is non-finite iff some entry is (NaN and ±inf propagate): one check instead of two.
-        if not math.isfinite(float(x0.sum() + x_ref.sum())):
+        # A sum is non-finite iff some entry is (NaN and ±inf propagate): one check instead of three.
+        if not math.isfinite(_sum(x0) + _sum(x_ref, None) + _sum(u_prev)):
+            u_prev = finite_vector("u_prev", u_prev, NU)  # a bad command is the caller's error
             return self._fallback(self._last_x0, u_prev, "non-finite estimate or reference", 0, t0)
+        if u_prev.shape != (NU,):
+            finite_vector("u_prev", u_prev, NU)
         self._last_x0 = x0
-        ref = unwrap_reference(float(x0[2]), x_ref)
-        theta, omega, theta_prev = self._schedule(x0, ref, u_prev)
-        self.problem.load(x0, ref, u_prev, theta, omega, theta_prev)
+        ref = self._unwrap(float(x0[2]), x_ref)
+        omega = self._load(x0, ref, u_prev)
         qp = self.problem.qp
-        z, status, status_val, iters = self._solver.solve(qp.q, qp.lo, qp.hi, qp.take_a_update())
-        if status_val != _SOLVED or not math.isfinite(float(z.sum())):
+        z, status, status_val, iters, obj, t_solver = self._solver.solve(
+            qp.q, qp.lo, qp.hi, qp.take_a_update()
+        )
+        if status_val != _SOLVED or not math.isfinite(_sum(z)):
             # OSQP's iterate is garbage now; do not warm-start the next solve from it.
             self._solver.warm_start(np.zeros(self.layout.n), np.zeros(self.layout.m))
             return self._fallback(x0, u_prev, status, iters, t0)
 
-        u_plan = np.clip(z[self.layout.inputs].reshape(hp, NU), self._u_min, self._u_max)
+        u_plan = z[self._inputs].reshape(hp, NU)
+        np.maximum(u_plan, self._u_min, out=u_plan)
+        np.minimum(u_plan, self._u_max, out=u_plan)
         if omega is not None:
             u_plan[:, 2] = omega
-        u_plan[0] = self._clip_applied(u_plan[0], u_prev)
-        predicted = np.vstack([x0, z[self.layout.states].reshape(hp, NX)])
+        # the applied command into [u_min, u_max] ∩ [u_prev + Δu_min, u_prev + Δu_max] (the rates rows'
+        # first bounds hold u_prev + Δu already)
+        u0 = u_plan[0]
+        np.maximum(u0, np.maximum(self._u_min, self._rate_lo0), out=u0)
+        np.minimum(u0, np.minimum(self._u_max, self._rate_hi0), out=u0)
+        predicted = np.empty((hp + 1, NX))
+        predicted[0] = x0
+        predicted[1:] = z[self._states].reshape(hp, NX)
         self._plan = u_plan
         self._plan_age = 0
         self._last_u_plan = u_plan
+        r = ref.reshape(-1)
+        cost = obj + float(r @ (self._qw * r))  # OSQP's objective lacks the constant Σ x_refᵀ Q x_ref
         return MPCResult(
-            u=u_plan[0].copy(),
-            u_plan=u_plan.copy(),
-            predicted=predicted,
-            status=status,
-            solved=True,
-            mode="solved",
-            solve_time=time.perf_counter() - t0,
-            iterations=iters,
+            u_plan[0].copy(),
+            u_plan.copy(),
+            predicted,
+            status,
+            True,
+            "solved",
+            time.perf_counter() - t0,
+            iters,
+            cost,
+            t_solver,
+            self._defect(predicted, u_plan),
         )
+
+    @property
+    def has_wheel_rows(self) -> bool:
+        """True when the QP carries the wheel-speed rows (``MPCConfig.wheel_speed_limit > 0``)."""
+        return self.problem.wheels is not None
+
+    @property
+    def has_half_planes(self) -> bool:
+        """True when the QP carries half-plane slots (``MPCConfig.half_plane_slots > 0``)."""
+        return self.problem.half_planes is not None
 
     # -- run-time reconfiguration (next solve on; bounds and reserved values only) -------------------------
     def _wheels(self) -> WheelSpeedLimits:
@@ -299,13 +324,51 @@ class _MPC:
         """Make every half-plane slot unused."""
         self._half_planes().clear()
 
+    def _rows(self, name: str) -> LinearRows:
+        try:
+            fam = self.problem.qp.family(name)
+        except KeyError as e:
+            raise ConfigError(str(e.args[0])) from None
+        if not isinstance(fam, LinearRows):
+            raise ConfigError(f"constraint family {name!r} is not a family of general linear rows")
+        return fam
+
+    def set_rows(self, name: str, lower: Any, upper: Any) -> None:
+        """New bounds ``(r,)`` or ``(Hp, r)`` of the linear rows ``name`` (a family passed at construction,
+        :class:`twin.control.qp.LinearRows`); ±inf for none."""
+        self._rows(name).set_bounds(lower, upper)
+
+    def set_row_matrix(self, name: str, matrix: Any) -> None:
+        """New matrix ``(r, k)`` or ``(Hp, r, k)`` of the linear rows ``name`` (built ``variable=True``)."""
+        self._rows(name).set_matrix(matrix)
+
     def family(self, name: str) -> ConstraintFamily:
-        """The constraint family ``name`` of this controller's QP (e.g. one passed at construction)."""
+        """The constraint family ``name`` of this controller's QP (inspection and tests)."""
         return self.problem.qp.family(name)
 
     # -- internals ------------------------------------------------------------------------------------
     def _make_problem(self, families: Sequence[ConstraintFamily], jacobian: np.ndarray | None) -> MPCProblem:
         return MPCProblem(self.config, track_theta=self.track_theta, families=families, jacobian=jacobian)
+
+    def _unwrap(self, theta0: float, x_ref: np.ndarray) -> np.ndarray:
+        """:func:`twin.control.mpc.problem.unwrap_reference`: ``x_ref`` itself when no step of its θ (from
+        ``theta0``) leaves [-π, π) (then unwrapping changes nothing), else a copy with θ unwrapped."""
+        prev = theta0
+        for th in x_ref[:, 2].tolist():  # plain floats: a few numpy calls would cost more at Hp <= 50
+            d = th - prev
+            if d >= math.pi or d < -math.pi:
+                return unwrap_reference(theta0, x_ref)
+            prev = th
+        return x_ref
+
+    def _load(self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray) -> np.ndarray | None:
+        """Write this step's data into the QP; returns the pinned ω (Hp,) or None."""
+        theta, omega, theta_prev = self._schedule(x0, ref, u_prev)
+        self.problem.load(x0, ref, u_prev, theta, omega, theta_prev)
+        return omega
+
+    def _defect(self, predicted: np.ndarray, u_plan: np.ndarray) -> float:
+        return 0.0
 
     def _reset_schedule(self) -> None:
         pass
@@ -339,10 +402,13 @@ class _MPC:
         return MPCResult(
             u=u_plan[0].copy(),
             u_plan=u_plan,
-            predicted=rollout(x0, u_plan, self.config.ts, midpoint=self._midpoint),
+            predicted=self._fallback_prediction(x0, u_plan),
             status=status,
             solved=False,
             mode=mode,
             solve_time=time.perf_counter() - t0,
             iterations=iters,
         )
+
+    def _fallback_prediction(self, x0: np.ndarray, u_plan: np.ndarray) -> np.ndarray:
+        return rollout(x0, u_plan, self.config.ts, midpoint=self._midpoint)

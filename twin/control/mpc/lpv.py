@@ -13,18 +13,100 @@ class LPVMPC(_MPC):
     name = "lpv"
     track_theta = True
 
+    def _reset_schedule(self) -> None:
+        hp = self.config.horizon
+        self._nodes = np.empty(hp + 1)
+        self._dtheta = np.empty(hp)
+        self._fast = None
+        if self.problem.dynamics.lag == 0.0:
+            # Views of every vector a step writes, taken once: the step then costs a dozen ufunc calls
+            # (the Python around OSQP is the solve time at short horizons).
+            p = self.problem
+            cost, dyn, rates = p.cost, p.dynamics.block, p.rates.block
+            v = dyn.values.reshape(hp, 5)
+            self._fast = (
+                cost.q[cost.var.states],
+                cost._weights,
+                dyn.lo[0:3],
+                dyn.hi[0:3],
+                rates.lo[0:3],
+                rates.hi[0:3],
+                v[:, 0],
+                v[:, 1],
+                v[:, 2],
+                v[:, 3],
+                np.empty(hp),
+                np.empty(hp),
+                dyn,
+            )
+
+    def _load(self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray) -> None:
+        f = self._fast
+        if f is None:
+            return super()._load(x0, ref, u_prev)
+        q_states, weights, d_lo, d_hi, r_lo, r_hi, v0, v1, v2, v3, theta, tmp, dyn = f
+        np.multiply(weights, ref.reshape(-1), out=q_states)
+        d_lo[:] = x0
+        d_hi[:] = x0
+        np.add(self._du_min, u_prev, out=r_lo)
+        np.add(self._du_max, u_prev, out=r_hi)
+        th0 = float(x0[2])
+        plan = self._last_u_plan
+        if plan is None:
+            if self._midpoint:
+                np.add(ref[:-1, 2], ref[1:, 2], out=theta[1:])
+                theta[1:] *= 0.5
+                theta[0] = 0.5 * (th0 + ref[0, 2])
+            else:
+                theta[0] = th0
+                theta[1:] = ref[:-1, 2]
+        else:
+            # The previous plan's ω shifted by one step, rolled from the current θ (θ is exactly linear).
+            ts = self.config.ts
+            dth = self._dtheta
+            np.multiply(plan[1:, 2], ts, out=dth[:-1])
+            dth[-1] = ts * plan[-1, 2]
+            np.cumsum(dth, out=theta)  # θ at each step's end, less θ0
+            if self._midpoint:
+                np.multiply(dth, 0.5, out=tmp)
+                theta -= tmp
+            else:
+                theta -= dth
+            theta += th0
+        ts = self.config.ts
+        np.cos(theta, out=tmp)
+        np.multiply(tmp, -ts, out=v0)
+        v3[:] = v0
+        np.sin(theta, out=tmp)
+        np.multiply(tmp, ts, out=v1)
+        np.negative(v1, out=v2)
+        dyn.touch()
+        return None
+
     def _schedule(
         self, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray
     ) -> tuple[np.ndarray, None, float]:
+        th0 = float(x0[2])
+        nodes = self._nodes
         if self._last_u_plan is None:
-            nodes = np.concatenate(([x0[2]], ref[:, 2]))
+            nodes[0] = th0
+            nodes[1:] = ref[:, 2]
         else:
             # The previous plan's ω shifted by one step, rolled from the current θ with the same model.
-            w = np.concatenate(([u_prev[2]], self._last_u_plan[1:, 2], self._last_u_plan[-1:, 2]))
+            plan = self._last_u_plan
             lag = self.problem.dynamics.lag
-            dtheta = (self.config.ts - lag) * w[1:] + lag * w[:-1]
-            nodes = x0[2] + np.concatenate(([0.0], np.cumsum(dtheta)))
-        theta = 0.5 * (nodes[:-1] + nodes[1:]) if self._midpoint else nodes[:-1]
+            ts = self.config.ts
+            if lag == 0.0:
+                dtheta = self._dtheta
+                np.multiply(plan[1:, 2], ts, out=dtheta[:-1])
+                dtheta[-1] = ts * plan[-1, 2]
+            else:
+                w = np.concatenate(([u_prev[2]], plan[1:, 2], plan[-1:, 2]))
+                dtheta = (ts - lag) * w[1:] + lag * w[:-1]
+            np.cumsum(dtheta, out=nodes[1:])
+            nodes[1:] += th0
+            nodes[0] = th0
+        theta = 0.5 * (nodes[:-1] + nodes[1:]) if self._midpoint else nodes[:-1].copy()
         return theta, None, float(x0[2])
 
 

@@ -43,6 +43,8 @@ class MPCProblem:
         track_theta: Weight the orientation error with ``q[2]`` (LPV) or not (nominal, θ frozen).
         families: Extra constraint families, appended after the standard ones.
         jacobian: J (3, 3) of the wheel rows (default the Robotino 4's, ``twin.kinematics.jacobian``).
+        dynamics: The dynamics rows (default Eq. 11's :class:`twin.control.qp.Dynamics`; the RTI-SQP passes
+            :class:`twin.control.qp.LinearisedDynamics`).
 
     Attributes:
         qp: The :class:`twin.control.qp.QPProblem` (live vectors, fixed pattern).
@@ -58,6 +60,7 @@ class MPCProblem:
         track_theta: bool = True,
         families: Sequence[ConstraintFamily] = (),
         jacobian: np.ndarray | None = None,
+        dynamics: ConstraintFamily | None = None,
     ) -> None:
         var = Variables(config.horizon)
         q_diag = np.array(config.q, dtype=float)
@@ -65,7 +68,7 @@ class MPCProblem:
             q_diag[2] = 0.0
         self.config = config
         self.cost = TrackingCost(var, q_diag, config.r)
-        self.dynamics = Dynamics(config.ts, config.actuator_tau)
+        self.dynamics = Dynamics(config.ts, config.actuator_tau) if dynamics is None else dynamics
         self.inputs = InputBounds(config.u_min, config.u_max)
         self.rates = RateBounds(config.du_min, config.du_max)
         self.box = PositionBox(config.x_min, config.x_max)

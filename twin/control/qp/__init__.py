@@ -10,7 +10,8 @@ module:
 - :class:`PositionBox` (``box.py``): ``lower(i) ≤ (x, y)(i) ≤ upper(i)``;
 - :class:`WheelSpeedLimits` (``wheels.py``): ``|J_w u(i)| ≤ v_w`` per wheel, limits changed at run time;
 - :class:`HalfPlanes` (``halfplanes.py``): ``n_j · (x, y)(i) ≤ d_j`` in a fixed number of slots;
-- :class:`LinearRows` (``linear.py``): general per-step rows ``lower ≤ M v(i) ≤ upper`` on u, x or (x, y).
+- :class:`LinearRows` (``linear.py``): general per-step rows ``lower ≤ M v(i) ≤ upper`` on u, x or (x, y);
+- :class:`LinearisedDynamics` (``nonlinear.py``): the exact arc kinematics linearised per step (the RTI).
 
 A new family is a subclass of :class:`ConstraintFamily` (see ``base.py``); adding one touches no other file.
 """
@@ -22,6 +23,7 @@ from twin.control.qp.dynamics import Dynamics, lag_share, rollout
 from twin.control.qp.halfplanes import HalfPlanes
 from twin.control.qp.inputs import InputBounds
 from twin.control.qp.linear import LinearRows
+from twin.control.qp.nonlinear import LinearisedDynamics, arc_rollout, arc_step
 from twin.control.qp.problem import QP, QPLayout, QPProblem
 from twin.control.qp.rates import RateBounds
 from twin.control.qp.wheels import WheelSpeedLimits
@@ -38,6 +40,7 @@ __all__ = [
     "HalfPlanes",
     "InputBounds",
     "LinearRows",
+    "LinearisedDynamics",
     "PositionBox",
     "QPLayout",
     "QPProblem",
@@ -46,6 +49,8 @@ __all__ = [
     "TrackingCost",
     "Variables",
     "WheelSpeedLimits",
+    "arc_rollout",
+    "arc_step",
     "lag_share",
     "rollout",
 ]

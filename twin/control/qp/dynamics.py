@@ -106,7 +106,18 @@ class Dynamics(ConstraintFamily):
     def set_schedule(self, theta: np.ndarray) -> None:
         """Evaluate ``B(θ_i)`` at ``theta`` (Hp,) in [rad] (changes ``A``'s values)."""
         b = self.block
-        b.values[:] = self.b_values(theta)
+        if self.lag == 0.0:
+            # b_values without temporaries, written in place (the same numbers: the coefficients are
+            # ±1 or 0, and negation is exact)
+            v = b.values.reshape(-1, len(_B_ENTRIES))
+            ts = self.ts
+            np.multiply(np.cos(theta), -ts, out=v[:, 0])
+            np.multiply(np.sin(theta), ts, out=v[:, 1])
+            np.negative(v[:, 1], out=v[:, 2])
+            v[:, 3] = v[:, 0]
+            v[:, 4] = -ts
+        else:
+            b.values[:] = self.b_values(theta)
         b.touch()
 
     def set_start(self, x0: np.ndarray, u_prev: np.ndarray, theta_prev: float | None = None) -> None:
