@@ -18,13 +18,22 @@ with four unused half-plane slots per step. ``--baseline REV`` also runs every d
 the ``twin/control`` package of git revision REV (loaded beside this tree's under another name), in the
 same round robin, and prints this tree's time over REV's and the largest difference of the commands.
 
+The linear vs nonlinear comparison (``--compare``, paper §2.3.1's question): LPV-MPC, the RTI nonlinear
+MPC (``nmpc``) and, with casadi installed, the converged IPOPT reference on the exact kinematic plant (the
+arc, `twin.control.qp.arc_step`), one lap each of the paper's lemniscate (45 s), the faster one (22.5 s)
+and a zig-zag waypoint path with sharp turns, at Hp = 5, 10, 20, with the estimate exact and with the
+paper's injected error (uniform ±(5 cm, 5 cm, 2°), seed 0): MSE of the true pose, solve time p50/p99 and
+constraint violations (MPC steps where the applied command or the true position leaves a bound by > 1e-6).
+
     python benchmarks/bench_mpc.py [--json] [--solves N] [--noise] [--baseline REV]
+    python benchmarks/bench_mpc.py --compare [--json]
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import itertools
 import json
 import math
 import os
@@ -42,11 +51,17 @@ import numpy as np
 import osqp
 
 from twin.control import MPCConfig, make_mpc
+from twin.control.qp import arc_step
+from twin.estimation import PAPER_ERROR_BOUND
 from twin.kinematics import rotation, wrap_angle
-from twin.planning import Lemniscate, horizon_window
+from twin.planning import Lemniscate, Waypoints, horizon_window
 
 PAPER_X0 = np.array([2.4, 1.0, 0.6747])
 NOISE = np.array([0.05, 0.05, math.radians(2.0)])  # σ of the injected estimation error [m, m, rad]
+PAPER_BOUND = np.array(PAPER_ERROR_BOUND)  # the paper's injected error, uniform within ± this
+ZIGZAG = ((0.5, 0.4), (1.7, 1.6), (2.9, 0.4), (4.1, 1.6), (4.6, 0.6))
+"""Waypoints [m] of the sharp-turn path (turns of 90° and more inside the paper's 5 m × 2 m box)."""
+ZIGZAG_LENGTH = float(sum(math.dist(a, b) for a, b in itertools.pairwise(ZIGZAG)))
 
 
 @dataclass
@@ -155,13 +170,107 @@ def load_baseline(rev: str) -> ModuleType:
     return importlib.import_module("_baseline_control")
 
 
+PATHS = {
+    "lemniscate 45 s": (lambda: Lemniscate(), 45.0, PAPER_X0),
+    "lemniscate 22.5 s": (lambda: Lemniscate(period=22.5), 22.5, PAPER_X0),
+    "zig-zag waypoints": (
+        lambda: Waypoints(ZIGZAG, speed=0.3, turn_rate=1.5),
+        None,
+        np.array([*ZIGZAG[0], math.atan2(ZIGZAG[1][1] - ZIGZAG[0][1], ZIGZAG[1][0] - ZIGZAG[0][0])]),
+    ),
+}
+
+
+def _lap(controller: str, path: str, hp: int, noisy: bool) -> dict[str, float]:
+    """One lap of ``path`` on the exact kinematic plant with ``controller`` (lpv, nmpc or ipopt)."""
+    make_ref, period, x0 = PATHS[path]
+    ref = make_ref()
+    ts = 0.5
+    cfg = MPCConfig(ts=ts, horizon=hp)
+    if controller == "ipopt":
+        from twin.control.mpc.reference import IpoptMPC
+
+        mpc: Any = IpoptMPC(cfg)
+    else:
+        mpc = make_mpc(controller, cfg)
+    if period is None:
+        period = ZIGZAG_LENGTH / 0.3 + 10.0
+    steps = round(period / ts)
+    rng = np.random.default_rng(0)
+    x, u = x0.copy(), np.zeros(3)
+    errors, times, viol = [], [], 0
+    lo, hi = np.array(cfg.x_min), np.array(cfg.x_max)
+    for k in range(steps):
+        t = k * ts
+        est = x + (rng.uniform(-1.0, 1.0, 3) * PAPER_BOUND if noisy else 0.0)
+        res = mpc.solve(est, horizon_window(ref, t, ts, hp), u)
+        if k > 0:
+            times.append(res.solve_time)
+        du = res.u - u
+        bad = (np.any(res.u > np.array(cfg.u_max) + 1e-6) or np.any(res.u < np.array(cfg.u_min) - 1e-6)
+               or np.any(du > np.array(cfg.du_max) + 1e-6) or np.any(du < np.array(cfg.du_min) - 1e-6))
+        u = res.u
+        x = arc_step(x, u, ts)
+        bad = bad or np.any(x[:2] < lo - 1e-6) or np.any(x[:2] > hi + 1e-6)
+        viol += bool(bad)
+        e = x - ref.sample(t + ts)[0]
+        e[2] = wrap_angle(e[2])
+        errors.append(e)
+    e = np.array(errors)[int(0.1 * steps) :]
+    mse = (e**2).mean(axis=0)
+    w = np.array(times) * 1e6
+    return {
+        "mse_x": float(mse[0]),
+        "mse_y": float(mse[1]),
+        "mse_theta": float(mse[2]),
+        "p50_us": float(np.percentile(w, 50)),
+        "p99_us": float(np.percentile(w, 99)),
+        "violations": viol,
+        "steps": steps,
+    }
+
+
+def compare(as_json: bool) -> int:
+    """The LPV vs NMPC (vs IPOPT) table (module docstring)."""
+    try:
+        import casadi  # noqa: F401
+
+        controllers = ("lpv", "nmpc", "ipopt")
+    except ImportError:
+        controllers = ("lpv", "nmpc")
+    rows = []
+    for path in PATHS:
+        for hp in (5, 10, 20):
+            for ctl in controllers:
+                clean, noisy = _lap(ctl, path, hp, False), _lap(ctl, path, hp, True)
+                rows.append({"path": path, "horizon": hp, "controller": ctl, "noise_off": clean,
+                             "paper_noise": noisy})
+    if as_json:
+        print(json.dumps({"benchmark": "mpc_compare", "load_average": os.getloadavg()[0], "rows": rows}))
+        return 0
+    print("LPV vs NMPC (RTI) vs IPOPT, exact kinematic plant, one lap, Ts = 0.5 s; MSE of the true pose "
+          "[m², m², rad²], solve time of the noise-off lap, violations (noise off / paper noise)")
+    print(f"{'path':<18} {'Hp':>2} {'MPC':<6} {'MSE x':>8} {'MSE y':>8} {'MSE θ':>8} | {'noisy x':>8} "
+          f"{'noisy y':>8} {'noisy θ':>8} | {'p50 µs':>7} {'p99 µs':>7} | viol")
+    for r in rows:
+        a, b = r["noise_off"], r["paper_noise"]
+        print(f"{r['path']:<18} {r['horizon']:>2} {r['controller']:<6} {a['mse_x']:8.1e} {a['mse_y']:8.1e} "
+              f"{a['mse_theta']:8.1e} | {b['mse_x']:8.1e} {b['mse_y']:8.1e} {b['mse_theta']:8.1e} | "
+              f"{a['p50_us']:7.0f} {a['p99_us']:7.0f} | {a['violations']}/{b['violations']}")
+    print(f"(load {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--solves", type=int, default=1500, help="MPC steps per configuration (default 1500)")
     ap.add_argument("--noise", action="store_true", help="inject estimation error (σ 5 cm, 2°)")
     ap.add_argument("--baseline", metavar="REV", help="also run the default configs on git revision REV")
+    ap.add_argument("--compare", action="store_true", help="LPV vs NMPC vs IPOPT table (module docstring)")
     args = ap.parse_args(argv)
+    if args.compare:
+        return compare(args.json)
     if args.solves < 10:
         print("--solves must be >= 10", file=sys.stderr)
         return 2
