@@ -187,7 +187,8 @@ def test_toml_syntax_error_and_missing_file(tmp_path):
         ({"estimator.noise": 1e308}, r"^estimator.noise must be a number in \[0, 100\]"),
         ({"reference.x0": (1.0, math.inf, 0.0)}, r"^reference.x0\[1\] must be a number"),
         ({"robot.wheels": [{}, {}]}, r"^robot.wheels must list no wheel or all three, got 2"),
-        ({"controller.kind": "pid"}, r"^controller.kind must be one of lpv, nominal, robust; got 'pid'"),
+        ({"controller.kind": "pid"},
+         r"^controller.kind must be one of lpv, nominal, robust, nmpc; got 'pid'"),
     ],
 )
 def test_cross_field_rules_and_limits(changes, message):

@@ -536,7 +536,7 @@ def test_config_from_dict_and_unknown_names() -> None:
     ):
         MPCConfig.from_dict({"horizn": 5})
     with pytest.raises(ConfigError, match="lpv, nominal"):
-        make_mpc("nmpc", MPCConfig())
+        make_mpc("mpc", MPCConfig())
     assert isinstance(make_mpc("lpv", MPCConfig()), LPVMPC)
     assert isinstance(make_mpc("nominal", MPCConfig()), NominalMPC)
 

@@ -80,7 +80,7 @@ def test_cli_overrides_toml(tmp_path, capsys):
         (["--ts", "nan"], "controller.ts must be a number in (0, 10] s, got nan"),
         (["--ts", "1e6"], "controller.ts must be a number in (0, 10] s, got 1000000.0"),
         (["--noise", "1e308"], "estimator.noise must be a number in [0, 100], got 1e+308"),
-        (["--controller", "pid"], "controller.kind must be one of lpv, nominal, robust; got 'pid'"),
+        (["--controller", "pid"], "controller.kind must be one of lpv, nominal, robust, nmpc; got 'pid'"),
         (["--noise", "loud"], "--noise must be 'paper', 'off' or a scale in [0, 100], got 'loud'"),
         (["--x0", "1", "inf", "0"], "reference.x0[1] must be a number in [-1000, 1000]"),
         (["--period", "-4"], "reference.params: period [s] must be > 0"),

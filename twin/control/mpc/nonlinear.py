@@ -5,7 +5,8 @@ The model is the exact kinematics of Eq. 11 with the twist held over each step (
 problem linearised about the previous solution shifted by one step: the inputs ū = u(1..Hp-1|k-1) with
 the last one repeated, the states x̄ rolled out exactly from the current estimate along ū (single
 shooting, so the point is consistent with x0). On the first step after a reset ū comes from the
-reference (each step's twist that the model maps onto the next reference pose). One Gauss-Newton SQP
+reference (each step's twist that the model maps onto the next reference pose, clipped into the input
+box and what Δu allows from the last command). One Gauss-Newton SQP
 iteration per step: the cost (Eq. 12) is already quadratic, every constraint family is linear in the
 decision vector (input box, Δu, position box, wheel rows, half-planes, general rows), so only the
 dynamics are linearised; the QP is the LPV-MPC's with :class:`twin.control.qp.LinearisedDynamics` in
@@ -80,7 +81,12 @@ class NonlinearMPC(_MPC):
         p = self.problem
         plan = self._last_u_plan
         if plan is None:
-            u_bar = reference_inputs(x0, ref, self.config.ts)
+            # the reference's twists, brought into what the input box and Δu allow from u_prev: far from
+            # those the linearisation is too poor (a step to a distant target can make the QP infeasible)
+            steps = np.arange(1, self._hp + 1)[:, None]
+            lo = np.maximum(self._u_min, u_prev + steps * self._du_min)
+            hi = np.minimum(self._u_max, u_prev + steps * self._du_max)
+            u_bar = np.minimum(np.maximum(reference_inputs(x0, ref, self.config.ts), lo), hi)
         else:
             u_bar = np.vstack([plan[1:], plan[-1:]])
         p.cost.set_reference(ref)
