@@ -396,3 +396,27 @@ class RobotParams:
 
 ROBOTINO4 = RobotParams()
 """The default Robotino 4."""
+
+
+@dataclass(frozen=True)
+class MotorElectrics:
+    """The drive motors' electrical constants for the energy model (`twin.energy`).
+
+    No datasheet figures are available to the twin; these are its assumptions, stated with their basis:
+
+    Attributes:
+        torque_constant: k_t in [N m / A] (= the back-EMF constant in [V s / rad]): the 24 V nominal
+            supply over the 3000 rpm shaft speed limit (`RobotParams.motor_speed_limit_rpm`), i.e. the
+            motor reaches its speed limit at the supply voltage: 24 / (3000 · 2π / 60) = 0.0764.
+        resistance: Terminal resistance R in [Ω]; 1.5 Ω is typical of 24 V DC motors of this size
+            (tens of W; an assumption, not a measurement).
+        supply_voltage: Nominal battery voltage in [V] (`twin.hardware.routes.Battery`'s 24 V).
+    """
+
+    torque_constant: float = 24.0 / (3000.0 * 2.0 * math.pi / 60.0)
+    resistance: float = 1.5
+    supply_voltage: float = 24.0
+
+
+MOTOR_ELECTRICS = MotorElectrics()
+"""The Robotino 4's drive motors as the energy model sees them."""

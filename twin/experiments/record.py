@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from twin.energy import EnergyMeter
 from twin.experiments.config import ExperimentConfig
 from twin.experiments.loop import STATUS_CODES, Experiment, Sample, StepRecord, build
 from twin.kinematics import unwrap_near, wrap_angle
@@ -109,6 +110,8 @@ class RunRecorder:
         self.steps: list[StepRecord] = []
         self._theta_true = float(experiment.x0[2])
         self._theta_odom = float(experiment.x0[2])
+        self.energy = EnergyMeter(experiment.pid_period)
+        """The drive's electrical energy over the run (`twin.energy`)."""
         self.writer: RunWriter | None = None
         if self.run_dir is not None:
             self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -120,6 +123,7 @@ class RunRecorder:
     def on_sample(self, s: Sample) -> None:
         row = np.full(len(RUN_COLUMNS), np.nan)
         r, rd = s.reference, s.readings
+        self.energy.add(rd.motor_effort, rd.wheel_measured)
         row[1:4] = r
         row[4:7] = s.estimate
         if rd.truth is not None:
@@ -199,6 +203,8 @@ class RunRecorder:
         summary = summarize(exp, log, self.steps)
         summary["interrupted"] = interrupted
         summary["stopped"] = exp.stopped
+        # the drive's electrical energy [J] (twin.energy); None when the robot reports no motor torques
+        summary["energy_j"] = self.energy.energy if self.energy.samples else None
         if self.run_dir is not None:
             (self.run_dir / SUMMARY_FILE).write_text(json.dumps(jsonable(summary), indent=2) + "\n")
         return RunResult(resolved_config(exp), log, summary, self.run_dir, exp.stopped)
