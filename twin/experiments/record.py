@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from twin.energy import EnergyMeter
 from twin.experiments.config import ExperimentConfig
 from twin.experiments.loop import STATUS_CODES, Experiment, Sample, StepRecord, build
 from twin.kinematics import unwrap_near, wrap_angle
@@ -125,6 +126,8 @@ class RunRecorder:
         self.steps: list[StepRecord] = []
         self._theta_true = float(experiment.x0[2])
         self._theta_odom = float(experiment.x0[2])
+        self.energy = EnergyMeter(experiment.pid_period)
+        """The drive's electrical energy over the run (`twin.energy`)."""
         self.writer: RunWriter | None = None
         if self.run_dir is not None:
             self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -137,6 +140,7 @@ class RunRecorder:
         # the row as a list of Python floats in `RUN_COLUMNS` order (`_LAYOUT`): a numpy row filled
         # slice by slice cost more than the values themselves
         r, rd = s.reference, s.readings
+        self.energy.add(rd.motor_effort, rd.wheel_measured)
         ref = r.tolist()
         row = [s.t, *ref, *s.estimate.tolist()]
         tr = rd.truth
@@ -219,6 +223,8 @@ class RunRecorder:
             write_estimation_figure(self.run_dir, exp.estimator, exp.world)
         summary["interrupted"] = interrupted
         summary["stopped"] = exp.stopped
+        # the drive's electrical energy [J] (twin.energy); None when the robot reports no motor torques
+        summary["energy_j"] = self.energy.energy if self.energy.samples else None
         if self.run_dir is not None:
             (self.run_dir / SUMMARY_FILE).write_text(json.dumps(jsonable(summary), indent=2) + "\n")
         return RunResult(resolved_config(exp), log, summary, self.run_dir, exp.stopped)
