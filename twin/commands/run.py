@@ -477,11 +477,21 @@ def _run_team(args: argparse.Namespace, cfg: Any) -> Summary:
     new_dirs = missing_dirs(out)
     out = output_dir("--out", out, force=args.force)
     try:
-        _, s = run_team(cfg, out)
+        _, s = run_team(cfg, out, record=not args.no_record, spawn=args.spawn)
     except ConfigError:
         remove_if_empty(new_dirs)
         raise
-    lines = [*team_lines(s, cfg), f"  run folder: {out} (config.toml, summary.json)"]
-    data = dict(s, run_dir=str(out))
+    except KeyboardInterrupt:
+        print(
+            f"twin run: interrupted; the run so far is in {out} (summary.json says interrupted)",
+            file=sys.stderr,
+        )
+        raise
+    files = s.pop("outputs", [])
+    note = s.pop("record_note", None)
+    lines = [*team_lines(s, cfg), f"  run folder: {out} (config.toml, summary.json, {', '.join(files)})"]
+    if note:
+        lines.append(f"  {note}")
+    data = dict(s, run_dir=str(out), summary_file=str(out / "summary.json"), outputs=files, record_note=note)
     stopped = any(r["stopped"] for r in s["robots"])
     return Summary("\n".join(lines), data, exit_code=1 if stopped and cfg.scenario.kind != "handover" else 0)

@@ -719,19 +719,70 @@ def build_team(config: TeamConfig) -> Team:
     return Team(config, fleet, experiments, traces, world=world, follow=follow)
 
 
-def run_team(config: TeamConfig, out: str | Path | None = None) -> tuple[Team, dict[str, Any]]:
-    """Build and run ``config``; with ``out``, write ``config.toml`` and ``summary.json`` there."""
+ROBOTS_DIR = "robots"
+"""Folder of a team's run folder with one one-robot run folder per robot (``robots/<name>/``)."""
+
+
+def run_team(
+    config: TeamConfig,
+    out: str | Path | None = None,
+    *,
+    record: bool = True,
+    spawn: bool = False,
+    on_build: Any = None,
+) -> tuple[Team, dict[str, Any]]:
+    """Build and run ``config``; with ``out``, write there ``config.toml``, ``summary.json``, each robot's
+    run folder ``robots/<name>/`` (`twin.experiments.record.RunRecorder`: timeseries.csv, plans.npz, its
+    config and summary) and, with ``record``, ``run.rrd`` and the figures (`twin.viz.team`); the summary's
+    ``outputs`` lists the files. ``on_build(team)`` runs before the first step. An interrupted run
+    (Ctrl-C) keeps what was written, its summary marked ``interrupted``, and KeyboardInterrupt propagates.
+    """
     import json
 
-    team = build_team(config).run()
-    summary = team.summary()
-    if out is not None:
-        from twin.serialize import jsonable
+    from twin.experiments.record import RunRecorder
+    from twin.serialize import jsonable
 
+    team = build_team(config)
+    recorders: list[Any] = []
+    if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.toml").write_text(config.to_toml())
-        (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2) + "\n")
+        recorders = [
+            RunRecorder(e, out / ROBOTS_DIR / m.name)
+            for m, e in zip(config.members, team.experiments, strict=True)
+        ]
+    if on_build is not None:
+        on_build(team)
+    interrupted = False
+    summary: dict[str, Any] = {}
+    try:
+        team.run()
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
+    finally:
+        pairs = zip(config.members, recorders, strict=False)  # no recorders without a folder
+        logs = {m.name: r.close(interrupted=interrupted).log for m, r in pairs}
+        try:
+            summary = team.summary()
+        except Exception:  # cut short before every robot's first sample: nothing to sum up
+            if not interrupted:
+                raise
+            summary = {}
+        summary["interrupted"] = interrupted
+        if out is not None:
+            files = [f"{ROBOTS_DIR}/{n}/timeseries.csv" for n in logs]
+            (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2) + "\n")
+            if record:
+                try:
+                    from twin.viz.team import write_team_outputs
+
+                    written = write_team_outputs(out, logs, config, summary, team.world, spawn=spawn)
+                    files += sorted(written)
+                except ImportError as e:
+                    summary["record_note"] = f"recording skipped: twin.viz is not available ({e})"
+            summary["outputs"] = files
     return team, summary
 
 

@@ -40,7 +40,7 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -207,8 +207,10 @@ class _RunLogger:
         run_index: int,
         offset: float,
         params: RobotParams,
+        base: tuple[int, int, int, int] | None = None,
     ) -> None:
         self.rec = rec
+        self.base = base
         self.log = log
         self.name = name
         self.world = f"/world/{name}" if name else "/world"
@@ -223,6 +225,10 @@ class _RunLogger:
         """Plot group -> entity paths, for the blueprint."""
 
     def color(self, kind: str) -> tuple[int, int, int, int]:
+        if self.base is not None:  # one colour per robot: its reference and plans paler
+            if kind in ("ref", "plan"):
+                return (*(round(c + 0.5 * (255 - c)) for c in self.base[:3]), self.base[3])
+            return self.base
         return _tint(_COLORS[kind], self.i)
 
     def send(self, path: str, mask: np.ndarray | None, columns: rr.ComponentColumnList | list) -> int:
@@ -811,6 +817,7 @@ def record_runs(
     params: RobotParams = ROBOTINO4,
     world: object | None = None,
     difference: tuple[str, str] | None = None,
+    colors: Mapping[str, tuple[int, int, int, int]] | None = None,
 ) -> Path:
     """Write several runs side by side into one ``.rrd``: ``/world/<name>/…`` and ``/plots/<name>/…``.
 
@@ -823,6 +830,8 @@ def record_runs(
         world: The `twin.worlds.World` to draw; None: the ``[world]`` of the run folder's
             ``config.toml`` beside ``rrd_path``, if any.
         difference: ``(real, twin)`` run names: also plot real − twin (`pose_difference`).
+        colors: RGBA per run name: that run drawn in its one colour (its reference and plans paler),
+            e.g. the robots of a team; None: each kind its colour, tinted per run.
 
     Returns:
         The path written.
@@ -843,7 +852,8 @@ def record_runs(
         for i, name in enumerate(names):
             log = logs[name if name in logs else ""]
             offset = float(log["t"][0]) if (align_start and len(log)) else 0.0
-            loggers.append(_RunLogger(rec, log, name, i, offset, params))
+            base = None if colors is None else colors.get(name)
+            loggers.append(_RunLogger(rec, log, name, i, offset, params, base))
         groups: dict[str, list[str]] = {}
         try:
             rec.save(tmp, default_blueprint=None)
