@@ -473,6 +473,8 @@ def _team_config(args: argparse.Namespace) -> Any:
 def _run_team(args: argparse.Namespace, cfg: Any) -> Summary:
     from twin.experiments.team import run_team, team_lines
 
+    if getattr(args, "live", None) is not None:
+        raise ConfigError("--live streams one-robot runs only; a team run writes run.rrd (twin view)")
     out = args.out if args.out is not None else _default_out()
     new_dirs = missing_dirs(out)
     out = output_dir("--out", out, force=args.force)
