@@ -10,12 +10,13 @@ import pytest
 
 from twin.cli import main
 from twin.experiments.team import corridor_data, run_team, team_config
+from twin.params import ROBOTINO4
 from twin.runlog import RunLog
 from twin.viz import figures
 from twin.viz.recorder import read_recording
 from twin.viz.team import SCENARIO_FIGURES, XY_FIGURE
 
-RADIUS = 0.2265  # Robotino 4 bumper radius [m] (twin.params), as corridor_data uses
+RADIUS = ROBOTINO4.bumper_radius  # [m], every robot of the team
 
 
 def _passing(duration: float = 8.0) -> dict:
@@ -50,7 +51,7 @@ def test_each_robot_csv_holds_its_true_path_and_the_closest_approach(passing):
     out, cfg, summary = passing
     logs = {m.name: RunLog.load(out / "robots" / m.name) for m in cfg.members}
     a, b = logs["east"], logs["west"]
-    assert len(a) == len(b) > 100
+    assert len(a) == len(b) > 100  # 8 s of PID periods
     assert np.array_equal(a["t"], b["t"])
     d = np.hypot(a["x_true"] - b["x_true"], a["y_true"] - b["y_true"])
     # the closest approach in the middle of the run (both lanes 0.6 m apart, passing at ~4 s)
@@ -128,5 +129,6 @@ def test_an_interrupted_team_run_keeps_what_it_wrote(tmp_path):
         log = RunLog.load(out / "robots" / m.name)
         assert 1.9 < log["t"][-1] <= 2.0 + 1e-9
         assert json.loads((out / "robots" / m.name / "summary.json").read_text())["interrupted"] is True
-    assert read_recording(out / "run.rrd").rows["/world/east/robot"] > 100
+    east = RunLog.load(out / "robots" / "east")
+    assert read_recording(out / "run.rrd").rows["/world/east/robot"] == len(east) > 30
     assert _png_size(out / XY_FIGURE) == figures.SIZE_PX
