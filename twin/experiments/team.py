@@ -592,7 +592,8 @@ class Team:
         target = np.maximum(s[1:] - d, 0.0)
         ideal = np.column_stack([np.interp(target, s, trail[:, 0]), np.interp(target, s, trail[:, 1])])
         e = np.hypot(*(pf[:, :2] - ideal).T)[t >= FOLLOW_SETTLE]
-        return {"distance_error_rms": float(np.sqrt(np.mean(e**2))), "distance_error_max": float(e.max())}
+        return {"distance_error_rms": float(np.sqrt(np.mean(e**2))), "distance_error_max": float(e.max()),
+                "from_t": FOLLOW_SETTLE}  # fmt: skip
 
     def _handover_figures(self, robots: list[dict[str, Any]]) -> dict[str, Any]:
         roles = [m.role for m in self.config.members]

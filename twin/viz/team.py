@@ -53,9 +53,7 @@ def _mark(ax: Any, t: float | None, label: str, color: str, ls: str = "--") -> N
 
 def follow_figure(logs: Mapping[str, RunLog], roles: Mapping[str, str], summary: Mapping, distance: float):
     """Centre distance leader-follower [m] over time against the set ``distance`` [m], the settling time
-    the summary leaves out marked."""
-    from twin.experiments.team import FOLLOW_SETTLE
-
+    the summary leaves out (its follow block's ``from_t`` [s]) marked."""
     lead = next(n for n, r in roles.items() if r == "leader")
     fol = next(n for n, r in roles.items() if r == "follower")
     a, b = logs[lead], logs[fol]
@@ -67,8 +65,8 @@ def follow_figure(logs: Mapping[str, RunLog], roles: Mapping[str, str], summary:
     ax.axhline(distance, color="k", ls="--", lw=1.2, label=f"set distance {distance:g} m (along the path)")
     radius = (summary["min_centre_distance"] - summary["min_separation"]) / 2
     ax.axhline(2 * radius, color="tab:red", ls=":", lw=1.2, label=f"contact {2 * radius:.2f} m")
-    _mark(ax, FOLLOW_SETTLE, "figures from", "0.5", ":")
     f = summary.get("follow") or {}
+    _mark(ax, f.get("from_t"), "figures from", "0.5", ":")
     what = "follow: distance between the robots"
     if f:
         what += f" (path error RMS {f['distance_error_rms'] * 100:.2f} cm)"
