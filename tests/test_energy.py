@@ -69,3 +69,30 @@ def test_raising_r_lowers_the_energy_per_lap():
         s = run_experiment(ExperimentConfig().with_overrides({"estimator.noise": 0.0, "controller.r": r}))
         e.append(s.summary["energy_j"])
     assert e[0] > e[1] > e[2] > 0.0
+
+
+def test_served_battery_drains_by_the_energy_model():
+    """Over a constant drive the served battery's charge falls by (modelled drive energy + idle draw) /
+    capacity (twin.params.BatteryParams), within 1 %; the old |τω|/0.7 drain would differ by far more."""
+    from twin.hardware.server import TwinServer
+    from twin.params import BATTERY
+
+    srv = TwinServer("127.0.0.1", 0, camera=False).start()
+    try:
+        srv.pause(True)
+        srv.set_twist(np.array([0.3, 0.0, 0.4]))
+        srv.step(25)  # spin up
+        c0 = srv.battery.charge
+        n, energy, dt = 200, 0.0, srv.dt
+        for _ in range(n):
+            srv.set_twist(np.array([0.3, 0.0, 0.4]))  # keep the watchdog quiet
+            srv.step(1)
+            energy += electrical_power(srv.twin.motor_torques(), srv.twin.wheel_speeds()) * dt
+        drop = c0 - srv.battery.charge
+    finally:
+        srv.stop()
+    idle = BATTERY.idle_power * n * dt
+    assert energy > 0.05 * idle  # the drive's share is large enough for 1 % to tell the models apart
+    assert drop == pytest.approx((energy + idle) / BATTERY.capacity_j, rel=0.01)
+    # the drive's part alone: what the drain adds over the idle draw is the modelled energy
+    assert (drop * BATTERY.capacity_j - idle) == pytest.approx(energy, rel=1e-6)

@@ -5,13 +5,16 @@ of `twin.params.MotorElectrics`: current i = τ / k_t, electrical power ``P = ma
 (mechanical power delivered plus the copper loss; power flowing back while braking is not recovered, as
 the served battery model assumes). A run's energy is the sum over the PID samples of the three motors'
 power times the sample period (the readings at a sample hold for the period that follows it).
+
+The battery (`twin.params.BatteryParams`) is drained by the same power: its state of charge falls by the
+energy drawn over its capacity in [J] (`drain`); the served twin adds the idle draw.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from twin.params import MOTOR_ELECTRICS, ROBOTINO4, MotorElectrics, RobotParams
+from twin.params import BATTERY, MOTOR_ELECTRICS, ROBOTINO4, BatteryParams, MotorElectrics, RobotParams
 
 
 def electrical_power(
@@ -47,3 +50,8 @@ class EnergyMeter:
             return
         self.energy += electrical_power(torques, wheel_speeds) * self.period
         self.samples += 1
+
+
+def drain(soc: float, energy: float, battery: BatteryParams = BATTERY) -> float:
+    """State of charge in [0, 1] after drawing ``energy`` [J] from ``soc`` (never below empty)."""
+    return max(0.0, soc - energy / battery.capacity_j)

@@ -420,3 +420,47 @@ class MotorElectrics:
 
 MOTOR_ELECTRICS = MotorElectrics()
 """The Robotino 4's drive motors as the energy model sees them."""
+
+
+@dataclass(frozen=True)
+class BatteryParams:
+    """The robot's battery as the twin models it (served ``/data/powermanagement`` and a run's state of
+    charge, `twin.energy.drain`).
+
+    No Festo figures are available; these are the twin's assumptions: two 18 V Li-ion packs in series read
+    as a 24 V nominal battery (full 25.2 V, empty 21.0 V, linear in the charge), internal resistance 0.1 Ω,
+    5.2 Ah, an idle draw of 1.2 A at the nominal voltage (controller, PC, sensors). "Battery low" below
+    22.0 V, as the robot's power management warns before it shuts down. The charge is counted in energy:
+    the state of charge falls by the energy drawn over `capacity_j` (5.2 Ah · 24 V = 449.28 kJ).
+
+    Attributes:
+        capacity_ah: Charge when full in [A h].
+        nominal_voltage: Voltage the capacity's energy is counted at in [V].
+        full_voltage: Open-circuit voltage when full in [V].
+        empty_voltage: Open-circuit voltage when empty in [V].
+        resistance: Internal resistance in [Ω].
+        idle_current: Draw of everything but the drive at the nominal voltage in [A].
+        low_voltage: Terminal voltage below which the battery reads low in [V].
+    """
+
+    capacity_ah: float = 5.2
+    nominal_voltage: float = 24.0
+    full_voltage: float = 25.2
+    empty_voltage: float = 21.0
+    resistance: float = 0.1
+    idle_current: float = 1.2
+    low_voltage: float = 22.0
+
+    @property
+    def capacity_j(self) -> float:
+        """Energy when full in [J]."""
+        return self.capacity_ah * 3600.0 * self.nominal_voltage
+
+    @property
+    def idle_power(self) -> float:
+        """Power of everything but the drive in [W]."""
+        return self.idle_current * self.nominal_voltage
+
+
+BATTERY = BatteryParams()
+"""The Robotino 4's battery as the twin models it."""

@@ -16,7 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from twin.energy import drain
 from twin.errors import ConfigError
+from twin.params import BATTERY, BatteryParams
 
 N_DIGITAL = 8
 """Digital inputs and outputs of the Robotino 4 I/O connector."""
@@ -32,47 +34,40 @@ HARDWARE_VERSION = "twin"
 
 @dataclass
 class Battery:
-    """A battery good enough for ``/data/powermanagement``: charge counted from the current drawn.
+    """A battery good enough for ``/data/powermanagement``: charge counted from the energy drawn.
 
-    The twin's assumptions, not Festo figures: two 18 V Li-ion packs in series read as a 24 V nominal
-    battery (full 25.2 V, empty 21.0 V, linear in the charge), internal resistance 0.1 Ω, 5.2 Ah, an
-    idle draw of 1.2 A (controller, PC, sensors) plus the motors' mechanical power over an electrical
-    efficiency of 0.7. "Battery low" below 22.0 V, as the robot's power management warns before it
-    shuts down.
+    `twin.params.BatteryParams` holds its figures; the drive's power is the energy model's
+    (`twin.energy.electrical_power`), plus the idle draw; the charge falls as `twin.energy.drain` says.
 
     Attributes:
-        capacity: Charge when full in [A h].
-        charge: Charge left as a fraction of `capacity`.
+        params: The battery's figures.
+        charge: Charge left as a fraction of the capacity.
         current: Current drawn in the last update in [A].
     """
 
-    capacity: float = 5.2
-    full_voltage: float = 25.2
-    empty_voltage: float = 21.0
-    resistance: float = 0.1
-    idle_current: float = 1.2
-    efficiency: float = 0.7
-    low_voltage: float = 22.0
+    params: BatteryParams = BATTERY
     charge: float = 1.0
-    current: float = 1.2
+    current: float = BATTERY.idle_current
     _low_since: float | None = field(default=None, repr=False)
 
-    def update(self, motor_power: float, dt: float, now: float) -> None:
-        """Draw for ``dt`` [s] with the motors delivering ``motor_power`` [W] (any sign: braking is lost)."""
-        v = self.open_voltage()
-        self.current = self.idle_current + abs(motor_power) / (self.efficiency * max(v, 1.0))
-        self.charge = max(0.0, self.charge - self.current * dt / (3600.0 * self.capacity))
-        if self.voltage() < self.low_voltage:
+    def update(self, drive_power: float, dt: float, now: float) -> None:
+        """Draw for ``dt`` [s] with the drive taking ``drive_power`` [W] of electrical power (≥ 0)."""
+        p = self.params
+        power = max(drive_power, 0.0) + p.idle_power
+        self.current = power / max(self.open_voltage(), 1.0)
+        self.charge = drain(self.charge, power * dt, p)
+        if self.voltage() < p.low_voltage:
             self._low_since = now if self._low_since is None else self._low_since
         else:
             self._low_since = None
 
     def open_voltage(self) -> float:
-        return self.empty_voltage + (self.full_voltage - self.empty_voltage) * self.charge
+        p = self.params
+        return p.empty_voltage + (p.full_voltage - p.empty_voltage) * self.charge
 
     def voltage(self) -> float:
         """Terminal voltage under the present load in [V]."""
-        return self.open_voltage() - self.resistance * self.current
+        return self.open_voltage() - self.params.resistance * self.current
 
     def powermanagement(self) -> dict[str, Any]:
         """``/data/powermanagement`` with the keys clients of the robot read."""

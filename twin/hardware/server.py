@@ -61,6 +61,7 @@ import numpy as np
 
 from twin import camera as _camera
 from twin import kinematics
+from twin.energy import electrical_power
 from twin.errors import ConfigError
 from twin.hardware import protocol, routes
 from twin.hardware.protocol import ProtocolError
@@ -858,7 +859,7 @@ class TwinServer:
         self.drive.command(cmd)
         self.drive.advance(self.dt)
         self._truth_theta += float(kinematics.wrap_angle(self.twin.pose().theta - prev))
-        power = float(np.dot(self.twin.motor_torques(), self.twin.wheel_speeds()))
+        power = electrical_power(self.twin.motor_torques(), self.twin.wheel_speeds(), self.twin.params)
         self.battery.update(power, self.dt, now)
         if self.scan_provider is not None:
             try:
