@@ -86,6 +86,8 @@ _LINKED = {
     "faults[0].kind",
     "faults[0].t",
     "faults[0].value",
+    # a string of its own forms (tests/test_energy.py::test_r_schedule_forms_and_bad_input)
+    "controller.r_schedule",
 }
 
 

@@ -12,8 +12,14 @@ energy drawn over its capacity in [J] (`drain`); the served twin adds the idle d
 
 from __future__ import annotations
 
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 
+from twin.errors import ConfigError
 from twin.params import BATTERY, MOTOR_ELECTRICS, ROBOTINO4, BatteryParams, MotorElectrics, RobotParams
 
 
@@ -55,3 +61,82 @@ class EnergyMeter:
 def drain(soc: float, energy: float, battery: BatteryParams = BATTERY) -> float:
     """State of charge in [0, 1] after drawing ``energy`` [J] from ``soc`` (never below empty)."""
     return max(0.0, soc - energy / battery.capacity_j)
+
+
+R_SCHEDULE_FORMS = "'linear:R_FULL,R_EMPTY' or 'points:SOC:R,SOC:R,...' (SOC in [0, 1] rising, R >= 0)"
+"""The forms of ``controller.r_schedule``."""
+
+
+@dataclass(frozen=True)
+class RSchedule:
+    """The MPC's input weight R = r(SOC) · I from the battery's state of charge, interpolated linearly
+    between ``(soc, r)`` points and held beyond the first and last.
+
+    Attributes:
+        soc: States of charge of the points, strictly rising, in [0, 1].
+        r: Weights at those points, ≥ 0, in [s²/m²] (the same on vx, vy and ω).
+    """
+
+    soc: tuple[float, ...]
+    r: tuple[float, ...]
+
+    @classmethod
+    def parse(cls, text: str, what: str = "controller.r_schedule") -> RSchedule:
+        """``'linear:R_FULL,R_EMPTY'`` (R_EMPTY at SOC 0, R_FULL at SOC 1) or ``'points:s:r,s:r,...'``."""
+        bad = f"{what} must be {R_SCHEDULE_FORMS}, got {text!r}"
+        form, _, body = str(text).partition(":")
+        try:
+            if form == "linear":
+                full, empty = (float(v) for v in body.split(","))
+                soc, r = [0.0, 1.0], [empty, full]
+            elif form == "points":
+                pairs = [p.split(":") for p in body.split(",")]
+                soc, r = [float(a) for a, _ in pairs], [float(b) for _, b in pairs]
+            else:
+                raise ValueError
+        except ValueError:
+            raise ConfigError(bad) from None
+        ok = all(math.isfinite(v) for v in soc + r) and all(0.0 <= s <= 1.0 for s in soc)
+        if not ok or any(v < 0.0 for v in r) or any(b <= a for a, b in itertools.pairwise(soc)):
+            raise ConfigError(bad)
+        return cls(tuple(soc), tuple(r))
+
+    def __call__(self, soc: float) -> float:
+        """R's weight r [s²/m²] at state of charge ``soc``."""
+        return float(np.interp(soc, self.soc, self.r))
+
+
+class BatterySchedule:
+    """Drains the run's battery by the drive's energy and sets the MPC's R from its state of charge (an
+    `twin.experiments.Experiment` observer, added when ``controller.r_schedule`` is set).
+
+    R is set at the start and after each MPC step from the energy drawn so far, so it acts from the next
+    solve on. Attributes: ``soc`` now, ``r`` in effect, ``changes`` (t [s], soc, r) each time R changed.
+    """
+
+    reads = frozenset({"wheels", "motor_effort"})
+
+    def __init__(self, mpc: Any, schedule: RSchedule, soc: float, period: float) -> None:
+        self.mpc = mpc
+        self.schedule = schedule
+        self.soc0 = float(soc)
+        self.soc = self.soc0
+        self.meter = EnergyMeter(period)
+        self.r = schedule(self.soc)
+        self.changes: list[tuple[float, float, float]] = [(0.0, self.soc, self.r)]
+        mpc.set_input_weight(self.r)
+
+    def on_sample(self, sample: Any) -> None:
+        rd = sample.readings
+        self.meter.add(rd.motor_effort, rd.wheel_measured)
+
+    def on_step(self, record: Any) -> None:
+        self.soc = drain(self.soc0, self.meter.energy)
+        r = self.schedule(self.soc)
+        if r != self.r:
+            self.r = r
+            self.mpc.set_input_weight(r)
+            self.changes.append((float(record.t), self.soc, r))
+
+    def on_finish(self, experiment: Any) -> None:
+        pass

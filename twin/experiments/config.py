@@ -91,6 +91,9 @@ class RobotConfig(Section):
         hi=0.1,
         doc="chassis centre of mass (x, y) off the robot's centre, robot frame (x forward)",
     )
+    battery_soc: float = param(
+        1.0, lo=0.0, hi=1.0, doc="battery's state of charge at the start (1 = full), drained by energy_j"
+    )
     wheels: tuple[WheelParams, ...] = sections(WheelParams, "per-wheel parameters: none or three", max_len=3)
     odometry: OdometryParams = section(OdometryParams, "what the robot's odometry assumes")
 
@@ -205,9 +208,17 @@ class ControllerConfig(MPCConfig):
         doc="robust: estimation error bound (None: the injected error's, estimator.noise × paper)",
     )
     kind: str = param("lpv", choices=CONTROLLERS, doc="lpv, nominal (θ frozen), robust (§4), nmpc (RTI)")
+    r_schedule: str = param(
+        "",
+        doc="R = r(SOC) I from the battery's charge: 'linear:R_FULL,R_EMPTY' or 'points:SOC:R,...' ('': r)",
+    )
 
     def check(self) -> None:
         super().check()
+        if self.r_schedule:
+            from twin.energy import RSchedule
+
+            RSchedule.parse(self.r_schedule)
         if not any(self.q):
             self.fail("q", "must have at least one weight > 0, got (0, 0, 0)")
 

@@ -148,6 +148,8 @@ class Experiment:
     """The fault-diagnosis monitor (`twin.faults.diagnosis.DiagnosisMonitor`) when enabled, else None."""
     tolerance: Any = None
     """The fault-tolerance strategy (`twin.faults.tolerance.ToleranceStrategy`) when enabled, else None."""
+    battery: Any = None
+    """The battery's R schedule (`twin.energy.BatterySchedule`) with ``controller.r_schedule``, else None."""
 
     def __post_init__(self) -> None:
         c = self.config.controller
@@ -501,6 +503,12 @@ def build(
         exp.monitor.check_reference(planned_reference, n * config.controller.ts, config.pid_period)
         exp.add_observer(exp.monitor)
     add_fault_layers(exp)
+    if config.controller.r_schedule:
+        from twin.energy import BatterySchedule, RSchedule
+
+        schedule = RSchedule.parse(config.controller.r_schedule)
+        exp.battery = BatterySchedule(exp.mpc, schedule, config.robot.battery_soc, config.pid_period)
+        exp.add_observer(exp.battery)
     return exp
 
 

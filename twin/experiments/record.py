@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.energy import EnergyMeter
+from twin.energy import EnergyMeter, drain
 from twin.experiments.config import ExperimentConfig
 from twin.experiments.loop import STATUS_CODES, Experiment, Sample, StepRecord, build
 from twin.kinematics import unwrap_near, wrap_angle
@@ -205,6 +205,11 @@ class RunRecorder:
         summary["stopped"] = exp.stopped
         # the drive's electrical energy [J] (twin.energy); None when the robot reports no motor torques
         summary["energy_j"] = self.energy.energy if self.energy.samples else None
+        # the battery's state of charge at the end: robot.battery_soc drained by energy_j (twin.energy.drain)
+        soc0 = exp.config.robot.battery_soc
+        summary["soc_end"] = drain(soc0, summary["energy_j"]) if self.energy.samples else None
+        if exp.battery is not None:
+            summary["r_end"] = exp.battery.r
         if self.run_dir is not None:
             (self.run_dir / SUMMARY_FILE).write_text(json.dumps(jsonable(summary), indent=2) + "\n")
         return RunResult(resolved_config(exp), log, summary, self.run_dir, exp.stopped)

@@ -74,6 +74,10 @@ class Controller(Protocol):
         """One MPC step from the estimate ``x0`` (3,), the references x_ref (Hp, 3) of x(1..Hp|k) and the
         last command ``u_prev`` (3,)."""
 
+    def set_input_weight(self, r: Any) -> None:
+        """New input weight R of the cost from the next solve on: a number (R = r I) or diag(R) (3,), ≥ 0, in
+        [s²/m², s²/m², s²/rad²] (e.g. from the battery's charge, ``controller.r_schedule``)."""
+
     @property
     def has_wheel_rows(self) -> bool:
         """True when built with wheel rows (``MPCConfig.wheel_speed_limit > 0``)."""

@@ -112,6 +112,10 @@ class _Solver:
     def warm_start(self, x: np.ndarray, y: np.ndarray) -> None:
         self.osqp.warm_start(x=x, y=y)
 
+    def update_cost(self, px: np.ndarray) -> None:
+        """New values ``px`` of P's (upper-triangular) non-zeros, same pattern."""
+        self.osqp.update(Px=np.ascontiguousarray(px, dtype=float))
+
     def solve(
         self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, ax: np.ndarray | None
     ) -> tuple[np.ndarray, str, int, int, float, float]:
@@ -271,6 +275,20 @@ class _MPC:
             t_solver,
             self._defect(predicted, u_plan),
         )
+
+    def set_input_weight(self, r: Any) -> None:
+        """New input weight R of Eq. 12 from the next solve on: a number (R = r I) or diag(R) (3,), each
+        ≥ 0, in [s²/m², s²/m², s²/rad²]; the QP's pattern is kept (OSQP's ``update(Px=...)``)."""
+        bad = f"input weight R must be a number or 3 numbers, each finite and >= 0, got {r!r}"
+        try:
+            r_arr = np.full(NU, r, dtype=float) if np.ndim(r) == 0 else np.asarray(r, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigError(bad) from None
+        if r_arr.shape != (NU,) or not np.all(np.isfinite(r_arr)) or np.any(r_arr < 0.0):
+            raise ConfigError(bad)
+        cost = self.problem.cost
+        cost.set_input_weight(r_arr)
+        self._solver.update_cost(cost.P.data)
 
     @property
     def has_wheel_rows(self) -> bool:

@@ -36,6 +36,12 @@ class TrackingCost:
         self.q = np.zeros(var.n)
         self._weights = -2.0 * np.tile(self.q_diag, hp)
         self._states = var.states
+        self._inputs = var.inputs
+
+    def set_input_weight(self, r: np.ndarray) -> None:
+        """New diag(R) (3,) for (vx, vy, ω) in [s²/m², s²/m², s²/rad²]; ``P``'s pattern is kept (its
+        diagonal is structural), only the input entries' values change."""
+        self.P.data[self._inputs] = 2.0 * np.tile(np.asarray(r, dtype=float), self.var.horizon)
 
     def set_reference(self, x_ref: np.ndarray) -> None:
         """``q`` for the references ``x_ref`` (Hp, 3) of x(1..Hp|k) in [m, m, rad] (θ already unwrapped)."""
