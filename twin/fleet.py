@@ -15,6 +15,7 @@ and see each other's real bodies (rollers and all) in their IR beams (the laser 
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -42,10 +43,13 @@ _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 
 @dataclass(frozen=True)
 class Member:
-    """One robot of a fleet: its ``name`` (the model's prefix ``name/``) and its parameters."""
+    """One robot of a fleet: its ``name`` (the model's prefix ``name/``), its parameters and the id of the
+    marker on its back (None: none; a plate on its base as a world robot carries one, geom
+    ``name/back_marker``)."""
 
     name: str
     params: RobotParams = ROBOTINO4
+    marker: int | None = None
 
 
 def _check_members(members: Sequence[Member]) -> tuple[Member, ...]:
@@ -94,6 +98,17 @@ def load_fleet_spec(
 
         add_world_to_spec(spec, world)
     for m in members:
+        if m.marker is not None:
+            from twin.markers import plate_geom, plate_pose, robot_marker_offset
+            from twin.params import MARKERS
+
+            ox, oy, oz = robot_marker_offset(m.params.body_radius, m.params)
+            base_z = float(np.max(m.params.wheel_radii))  # the base body's height (`twin.sim`)
+            pos, quat = plate_pose((ox, oy, oz - base_z), math.pi)
+            spec.body(f"{m.name}/base").add_geom(
+                name=f"{m.name}/back_marker", pos=pos, quat=quat, density=0.0,  # no mass: same dynamics
+                **plate_geom(spec, m.marker, MARKERS.robot_marker_size),
+            )  # fmt: skip
         if contact_pairs:
             _add_floor_pairs(spec, m.params, prefix=f"{m.name}/")
         for g in ("chassis", "bumper"):

@@ -50,6 +50,10 @@ FOLLOW_SETTLE = 5.0
 END_MARK = "# end of file (twin wrote it whole)\n"
 PARKED = "parked"
 WORKER, STANDBY = "worker", "standby"
+LEADER_SOURCES = ("communicated", "marker")
+"""Where a follow scenario's follower takes the leader's pose from (``scenario.leader_source``)."""
+LEADER_MARKER = 0
+"""Id of the marker on the leader's back in a follow scenario with ``leader_source = "marker"``."""
 STILL_SPEED = 0.01
 """Speed [m/s] below which a robot counts as stopped (the handover figures)."""
 """The role of a robot that stands still at its start for the whole run (its wheel PID holds it)."""
@@ -57,21 +61,27 @@ STILL_SPEED = 0.01
 
 @dataclass(frozen=True)
 class ScenarioConfig:
-    """The ``[scenario]`` table: ``kind`` and the follow settings (distance [m], rate [Hz], latency [s])."""
+    """The ``[scenario]`` table: ``kind``, the follow settings (distance [m], rate [Hz], latency [s], and
+    ``leader_source``: the leader's pose as communicated or from the marker on its back)."""
 
     kind: str = "none"
     distance: float = 0.8
     rate: float = 10.0
     latency: float = 0.05
     cooperative: bool = False
+    leader_source: str = "communicated"
+
+    KEYS = ("kind", "distance", "rate", "latency", "cooperative", "leader_source")
 
     @classmethod
     def of(cls, table: Mapping[str, Any]) -> ScenarioConfig:
-        unknown = set(table) - {"kind", "distance", "rate", "latency", "cooperative"}
+        unknown = set(table) - set(cls.KEYS)
         if unknown:
+            raise ConfigError(f"unknown key scenario.{sorted(unknown)[0]} (valid: {', '.join(cls.KEYS)})")
+        source = table.get("leader_source", "communicated")
+        if source not in LEADER_SOURCES:
             raise ConfigError(
-                f"unknown key scenario.{sorted(unknown)[0]} "
-                "(valid: kind, distance, rate, latency, cooperative)"
+                f"scenario.leader_source must be one of {', '.join(LEADER_SOURCES)}, got {source!r}"
             )
         coop = table.get("cooperative", False)
         if not isinstance(coop, bool):
@@ -80,7 +90,8 @@ class ScenarioConfig:
         if kind not in SCENARIO_KINDS:
             raise ConfigError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)}, got {kind!r}")
         out = cls(
-            kind, *(float(table.get(k, getattr(cls, k))) for k in ("distance", "rate", "latency")), coop
+            kind, *(float(table.get(k, getattr(cls, k))) for k in ("distance", "rate", "latency")), coop,
+            source,
         )
         for name, lo, hi in (("distance", 0.3, 10.0), ("rate", 0.1, 1000.0), ("latency", 0.0, 5.0)):
             v = getattr(out, name)
@@ -129,7 +140,13 @@ def team_config(data: Mapping[str, Any], overrides: Mapping[str, Any] | None = N
     """``data`` (a team TOML's tables) with dotted ``overrides`` on every robot, validated."""
     data = copy.deepcopy(dict(data))
     robots = data.pop("robots", None)
-    scenario = ScenarioConfig.of(data.pop("scenario", {}) or {})
+    table = dict(data.pop("scenario", {}) or {})
+    overrides = dict(overrides or {})
+    for key in [k for k in overrides if k.startswith("scenario.")]:  # --set scenario.KEY=VALUE
+        value = overrides.pop(key)
+        if value is not None:
+            table[key.removeprefix("scenario.")] = value
+    scenario = ScenarioConfig.of(table)
     if not isinstance(robots, list) or not 1 <= len(robots) <= 16:
         raise ConfigError("a team configuration needs 1 to 16 [[robots]] tables")
     for key, value in (overrides or {}).items():
@@ -187,8 +204,7 @@ def team_config(data: Mapping[str, Any], overrides: Mapping[str, Any] | None = N
                 r["faults"] = copy.deepcopy(overrides["faults"])
     out = dict(data, robots=robots)
     if scenario.kind != "none" or "scenario" in data:
-        keys = ("kind", "distance", "rate", "latency", "cooperative")
-        out["scenario"] = {k: getattr(scenario, k) for k in keys}
+        out["scenario"] = {k: getattr(scenario, k) for k in ScenarioConfig.KEYS}
     return TeamConfig(tuple(members), scenario, out)
 
 
@@ -292,6 +308,67 @@ class FollowReference:
             out[beyond, 0] += d * math.cos(th)
             out[beyond, 1] += d * math.sin(th)
         return out
+
+
+class MarkerFollowReference(FollowReference):
+    """`FollowReference` with the leader's poses from the follower's own camera (``leader_source =
+    "marker"``): an observer of the follower's experiment that renders the follower's camera in the
+    fleet's model every 1 / `twin.params.MARKERS` ``fix_rate`` s, finds the leader by the marker on its
+    back (`twin.follow.LeaderTracker`) and, the detection's latency later, puts the leader's pose (the
+    follower's own pose then composed with the relative fix) on the trail. ``fixes`` and ``frames``
+    count what it saw."""
+
+    reads = frozenset({"truth"})
+
+    def __init__(self, start: np.ndarray, leader_start: np.ndarray, duration: float, s: ScenarioConfig,
+                 fleet: Any, follower: str, leader_radius: float, params: Any) -> None:  # fmt: skip
+        import copy as _copy
+
+        import mujoco
+
+        from twin.camera import CAMERA, HIDDEN, CameraRenderer, RenderError
+        from twin.follow import LeaderTracker
+        from twin.params import MARKERS
+
+        super().__init__(start, leader_start, duration, s, None)
+        self.period, self.latency = 1.0 / MARKERS.fix_rate, MARKERS.latency
+        self.tracker = LeaderTracker(LEADER_MARKER, leader_radius, params)
+        model = _copy.copy(fleet.model)
+        for name in HIDDEN:  # the follower's own heading mark, in front of its lens
+            if (g := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{follower}/{name}")) >= 0:
+                model.geom_rgba[g, 3] = 0.0
+        self.fleet = fleet
+        try:
+            cam = f"{follower}/{CAMERA}"
+            self.renderer = CameraRenderer(model, self.tracker.camera.size, cam, plain=True)
+            self.renderer.frame(fleet.data.qpos)
+        except RenderError as e:
+            raise ConfigError(
+                f"scenario.leader_source = 'marker' renders the follower's camera: {e}"
+            ) from None
+        self.fixes = self.frames = 0
+        self._relative: np.ndarray | None = None
+
+    def on_sample(self, sample: Any) -> None:
+        from twin.follow import compose
+
+        t = sample.t
+        self._now = t
+        if t + 1e-9 >= self._next_send and sample.readings.truth is not None:
+            d = self.fleet.data
+            image = self.renderer.frame(d.qpos, d.mocap_pos, d.mocap_quat)
+            self.frames += 1
+            rel = self.tracker.relative(image, prior=self._relative)
+            self._relative = rel
+            if rel is not None:
+                self.fixes += 1
+                self._pending.append((t, compose(sample.readings.truth.as_array(), rel)))
+            self._next_send += self.period
+        while self._pending and self._pending[0][0] + self.latency <= t + 1e-9:
+            self._arrive(*self._pending.pop(0))
+
+    def on_finish(self, experiment: Any) -> None:
+        self.renderer.close()
 
 
 COOP_TURN = math.radians(30.0)
@@ -592,7 +669,10 @@ class Team:
         target = np.maximum(s[1:] - d, 0.0)
         ideal = np.column_stack([np.interp(target, s, trail[:, 0]), np.interp(target, s, trail[:, 1])])
         e = np.hypot(*(pf[:, :2] - ideal).T)[t >= FOLLOW_SETTLE]
-        return {"distance_error_rms": float(np.sqrt(np.mean(e**2))), "distance_error_max": float(e.max())}
+        out = {"distance_error_rms": float(np.sqrt(np.mean(e**2))), "distance_error_max": float(e.max())}
+        if isinstance(self.follow, MarkerFollowReference):
+            out.update(fixes=self.follow.fixes, frames=self.follow.frames)
+        return out
 
     def _handover_figures(self, robots: list[dict[str, Any]]) -> dict[str, Any]:
         roles = [m.role for m in self.config.members]
@@ -646,8 +726,12 @@ def build_team(config: TeamConfig) -> Team:
     world = load_config_world(first.world)
     if world is not None:
         world.validate()
+    marked = config.scenario.kind == "follow" and config.scenario.leader_source == "marker"
     fleet = Fleet(
-        [Member(m.name, m.config.robot.params()) for m in members],
+        [
+            Member(m.name, m.config.robot.params(), LEADER_MARKER if marked and m.role == "leader" else None)
+            for m in members
+        ],
         control_period=first.pid_period,
         world=world,
         sensor_seed=first.run.seed,
@@ -677,7 +761,15 @@ def build_team(config: TeamConfig) -> Team:
         noise = StateEstimator(
             "truth", scale=est.noise, distribution=est.distribution, seed=fol_cfg.run.seed + 1000
         )
-        follow = FollowReference(np.array(fol_cfg.reference.x0), lead_start, duration, config.scenario, noise)
+        if config.scenario.leader_source == "marker":
+            follow = MarkerFollowReference(
+                np.array(fol_cfg.reference.x0), lead_start, duration, config.scenario, fleet,
+                members[fi].name, lead_cfg.robot.params().body_radius, fol_cfg.robot.params(),
+            )  # fmt: skip
+        else:
+            follow = FollowReference(
+                np.array(fol_cfg.reference.x0), lead_start, duration, config.scenario, noise
+            )
         refs[li], refs[fi] = lead_ref, follow
     experiments, traces = [], []
     starts = []
@@ -702,7 +794,9 @@ def build_team(config: TeamConfig) -> Team:
         experiments.append(exp)
         traces.append(trace)
         starts.append(exp.x0)
-    if follow is not None:
+    if isinstance(follow, MarkerFollowReference):
+        experiments[[m.role for m in members].index("follower")].add_observer(follow)
+    elif follow is not None:
         experiments[[m.role for m in members].index("leader")].add_observer(follow)
     radius = max(m.config.robot.params().bumper_radius for m in members)
     for i in range(len(starts)):
@@ -813,6 +907,7 @@ def team_lines(summary: Mapping[str, Any], config: TeamConfig) -> list[str]:
         lines.append(
             f"  follow: distance error RMS {f['distance_error_rms'] * 100:.2f} cm, "
             f"max {f['distance_error_max'] * 100:.2f} cm after the first {FOLLOW_SETTLE:g} s"
+            + (f"; {f['fixes']} marker fixes of {f['frames']} frames" if "fixes" in f else "")
         )
     if "rendezvous" in s:
         r = s["rendezvous"]
