@@ -36,6 +36,10 @@ if TYPE_CHECKING:
 ROBOT_BIT = 4
 """Contact bit through which one robot's chassis and bumper meet another robot's (the MJCF gives robot
 geoms conaffinity 0, so alone they never touch each other)."""
+BACK_MARKER_RAISE = 0.04
+"""Height [m] by which a fleet robot's back marker sits above the camera's height: at a 0.8 m follow gap
+a marker centred at the camera's height has its lower edge 9.4° below the follower's optical axis, where
+the follower's own top plate (9.5° below) hides it as soon as the follower pitches; 4 cm up it is clear."""
 MAX_ROBOTS = 16
 """Most robots in one fleet."""
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
@@ -104,7 +108,7 @@ def load_fleet_spec(
 
             ox, oy, oz = robot_marker_offset(m.params.body_radius, m.params)
             base_z = float(np.max(m.params.wheel_radii))  # the base body's height (`twin.sim`)
-            pos, quat = plate_pose((ox, oy, oz - base_z), math.pi)
+            pos, quat = plate_pose((ox, oy, oz + BACK_MARKER_RAISE - base_z), math.pi)
             spec.body(f"{m.name}/base").add_geom(
                 name=f"{m.name}/back_marker", pos=pos, quat=quat, density=0.0,  # no mass: same dynamics
                 **plate_geom(spec, m.marker, MARKERS.robot_marker_size),

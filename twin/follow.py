@@ -38,15 +38,17 @@ class LeaderTracker:
         marker_id: The id of the marker on the leader's back.
         leader_radius: The leader's body radius [m] (where its marker sits).
         params: The follower's robot parameters (its camera).
+        raise_by: Height of the leader's marker above `twin.markers.robot_marker_offset`'s [m].
     """
 
     def __init__(self, marker_id: int, leader_radius: float = ROBOTINO4.body_radius,
-                 params: RobotParams = ROBOTINO4, marker_params: MarkerParams = MARKERS) -> None:  # fmt: skip
+                 params: RobotParams = ROBOTINO4, marker_params: MarkerParams = MARKERS,
+                 raise_by: float = 0.0) -> None:  # fmt: skip
         from twin.markers import CameraModel, MarkerLocalizer, robot_marker_offset
         from twin.worlds import Marker
 
         ox, oy, oz = robot_marker_offset(leader_radius, params)
-        face = Marker(int(marker_id), (ox, oy, oz), math.pi, marker_params.robot_marker_size)
+        face = Marker(int(marker_id), (ox, oy, oz + raise_by), math.pi, marker_params.robot_marker_size)
         self.camera = CameraModel.of(params)
         self.localizer = MarkerLocalizer([face], self.camera, marker_params)
 

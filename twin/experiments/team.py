@@ -327,12 +327,13 @@ class MarkerFollowReference(FollowReference):
         import mujoco
 
         from twin.camera import CAMERA, HIDDEN, CameraRenderer, RenderError
+        from twin.fleet import BACK_MARKER_RAISE
         from twin.follow import LeaderTracker
         from twin.params import MARKERS
 
         super().__init__(start, leader_start, duration, s, None)
         self.period, self.latency = 1.0 / MARKERS.fix_rate, MARKERS.latency
-        self.tracker = LeaderTracker(LEADER_MARKER, leader_radius, params)
+        self.tracker = LeaderTracker(LEADER_MARKER, leader_radius, params, raise_by=BACK_MARKER_RAISE)
         model = _copy.copy(fleet.model)
         for name in HIDDEN:  # the follower's own heading mark, in front of its lens
             if (g := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{follower}/{name}")) >= 0:
@@ -369,6 +370,19 @@ class MarkerFollowReference(FollowReference):
 
     def on_finish(self, experiment: Any) -> None:
         self.renderer.close()
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """The trail's point ``distance`` behind the leader, facing the leader's (extrapolated) position:
+        the camera keeps the marker in view where the lemniscate turns the trail's heading by more than
+        the camera's half field of view over ``distance``."""
+        out = super().sample(t)
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        last = self._pts[-1]
+        ahead = self._speed * (t - self._t_last)
+        lx, ly = last[0] + ahead * math.cos(last[2]), last[1] + ahead * math.sin(last[2])
+        face = np.arctan2(ly - out[:, 1], lx - out[:, 0])
+        out[:, 2] += (face - out[:, 2] + math.pi) % (2 * math.pi) - math.pi
+        return out
 
 
 COOP_TURN = math.radians(30.0)
