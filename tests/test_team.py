@@ -185,3 +185,32 @@ def test_corridor_head_on_without_cooperation_collides():
     data["scenario"]["cooperative"] = False
     s = build_team(team_config(data)).run().summary()
     assert s["robot_collisions"] >= 1
+
+
+@pytest.mark.slow
+def test_follow_by_marker_keeps_the_distance_from_the_followers_camera_alone():
+    """Issue 20, deliverable 6: the follow scenario with the leader's pose from the follower's camera (the
+    marker on the leader's back), no estimation error: the follower keeps 0.8 m behind along the leader's
+    path within 5 cm RMS after the first 5 s (the issue's bound), without touching it, and its trail comes
+    from marker fixes (the communicated pose is not used)."""
+    from twin.experiments.team import MarkerFollowReference, build_team, load_team, scenario_path
+
+    cfg = load_team(
+        scenario_path("follow"),
+        {"scenario.leader_source": "marker", "estimator.noise": 0.0, "run.duration": 20.0},
+    )
+    assert cfg.scenario.leader_source == "marker"
+    team = build_team(cfg)
+    assert isinstance(team.follow, MarkerFollowReference)
+    team.run()
+    s = team.summary()
+    assert s["collisions"] == 0
+    assert s["follow"]["fixes"] > 0.9 * s["follow"]["frames"] > 0
+    assert s["follow"]["distance_error_rms"] <= 0.05
+
+
+def test_leader_source_is_validated_in_one_line():
+    from twin.experiments.team import load_team, scenario_path
+
+    with pytest.raises(ConfigError, match="leader_source must be one of communicated, marker, got 'camera'"):
+        load_team(scenario_path("follow"), {"scenario.leader_source": "camera"})
