@@ -1,6 +1,7 @@
 """`twin serve --robots N --shared-world`: N robots in one world and one physics, one robot API each, over
 real HTTP on 127.0.0.1 (`twin.hardware.server.shared_world_servers`)."""
 
+import itertools
 import time
 
 import pytest
@@ -36,12 +37,17 @@ def test_two_served_robots_see_each_other_and_stop_on_their_own():
         x0 = _get(sa, a.url, "/data/odometry")[0]
         y1 = _get(sb, b.url, "/data/odometry")[1]
         t_end = time.monotonic() + 1.5
+        sent = []
         while time.monotonic() < t_end:
+            sent.append(time.monotonic())
             sb.put(f"{b.url}/data/omnidrive", json=[0.0, 0.2, 0.0], timeout=5)
             time.sleep(0.05)
         moved_a = _get(sa, a.url, "/data/odometry")[0] - x0
         moved_b = _get(sb, b.url, "/data/odometry")[1] - y1
-        assert a.stats().watchdog_stops >= 1 and b.stats().watchdog_stops == 0
+        # robot1's watchdog may stop it only where this test itself was late with a command (a loaded
+        # machine starves the test's thread: these servers share its process): 0 stops when it never was
+        late = sum(t1 - t0 > 0.18 for t0, t1 in itertools.pairwise(sent))
+        assert a.stats().watchdog_stops >= 1 and b.stats().watchdog_stops <= late, (late, b.stats())
         assert moved_a < 0.08  # within the watchdog's 0.2 s at 0.3 m/s and the ramp down
         assert moved_b > 0.15  # about 0.2 m/s for 1.5 s
     finally:
