@@ -10,8 +10,10 @@ seeing ground truth + the injected error. Precedence: defaults ← ``--profile``
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -354,6 +356,21 @@ def _markers_line(e: dict | None) -> str:
             f"max {e['max_position'] * 100:.1f} cm, heading RMS {math.degrees(e['rms_heading']):.2f}°")
 
 
+
+@contextlib.contextmanager
+def _run_folder(out: Path, new_dirs: list[Path]) -> Iterator[None]:
+    """Around a run into ``out``: a ConfigError (found while building, before anything was written) leaves
+    no empty folder (``new_dirs``, from `missing_dirs`); Ctrl-C says where the run so far is."""
+    try:
+        yield
+    except ConfigError:
+        remove_if_empty(new_dirs)
+        raise
+    except KeyboardInterrupt:
+        print(f"twin run: interrupted; the run so far is in {out} (summary.json says interrupted)",
+              file=sys.stderr)  # fmt: skip
+        raise
+
 def run(args: argparse.Namespace) -> Summary:
     if args.keys:
         from twin.schema import describe
@@ -381,16 +398,9 @@ def run(args: argparse.Namespace) -> Summary:
     files: list[str] = []
     live = open_live(args, "twin run")
     try:
-        result = run_experiment(cfg, out=out, show_progress=True, on_build=live.on_build if live else None)
-    except ConfigError:  # found while building, before anything was written: leave no empty folder
-        remove_if_empty(new_dirs)
-        raise
-    except KeyboardInterrupt:
-        print(
-            f"twin run: interrupted; the run so far is in {out} (summary.json says interrupted)",
-            file=sys.stderr,
-        )
-        raise
+        on_build = live.on_build if live else None
+        with _run_folder(out, new_dirs):
+            result = run_experiment(cfg, out=out, show_progress=True, on_build=on_build)
     finally:
         if live is not None:
             live.close(out / SUMMARY_FILE)
@@ -488,17 +498,8 @@ def _run_team(args: argparse.Namespace, cfg: Any) -> Summary:
     out = args.out if args.out is not None else _default_out()
     new_dirs = missing_dirs(out)
     out = output_dir("--out", out, force=args.force)
-    try:
+    with _run_folder(out, new_dirs):
         _, s = run_team(cfg, out, record=not args.no_record, spawn=args.spawn)
-    except ConfigError:
-        remove_if_empty(new_dirs)
-        raise
-    except KeyboardInterrupt:
-        print(
-            f"twin run: interrupted; the run so far is in {out} (summary.json says interrupted)",
-            file=sys.stderr,
-        )
-        raise
     files = s.pop("outputs", [])
     note = s.pop("record_note", None)
     lines = [*team_lines(s, cfg), f"  run folder: {out} (config.toml, summary.json, {', '.join(files)})"]
