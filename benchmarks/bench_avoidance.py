@@ -34,7 +34,7 @@ from twin.avoidance import obstacle_half_planes
 from twin.errors import ConfigError
 from twin.experiments import ExperimentConfig, build
 from twin.planning.planner import plan
-from twin.sim import Twin
+from twin.robot.sim import Twin
 from twin.worlds import load_world, world_to_dict
 
 BOX = {"shape": "box", "center": [3.08, 0.49], "half_size": [0.1, 0.1], "height": 0.4}

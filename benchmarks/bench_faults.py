@@ -14,7 +14,7 @@ import argparse
 import time
 
 from twin.experiments import ExperimentConfig, build
-from twin.faults.campaign import Case, run_matrix
+from twin.experiments.campaign import Case, run_matrix
 
 
 def _run(diagnosis: bool) -> tuple[float, float, int]:

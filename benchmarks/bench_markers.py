@@ -15,10 +15,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 
-from twin.camera import CameraRenderer
+from twin.estimation.markers import CameraModel, MarkerLocalizer
 from twin.experiments import ExperimentConfig, run_experiment
-from twin.markers import CameraModel, MarkerLocalizer
-from twin.sim import Twin
+from twin.robot.camera import CameraRenderer
+from twin.robot.sim import Twin
 from twin.worlds import load_world
 
 LAB = {"world": {"load": "lab"}, "reference.kind": "plan", "reference.goal": [3.2, 3.15, 1.5708]}

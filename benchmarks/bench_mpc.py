@@ -52,7 +52,7 @@ import osqp
 
 from twin.control import MPCConfig, make_mpc
 from twin.control.qp import arc_step
-from twin.estimation import PAPER_ERROR_BOUND
+from twin.estimation.injected import PAPER_ERROR_BOUND
 from twin.kinematics import rotation, wrap_angle
 from twin.planning import Lemniscate, Waypoints, horizon_window
 

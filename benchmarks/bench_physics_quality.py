@@ -28,8 +28,8 @@ from twin import kinematics
 from twin.calibration.logs import excitation
 from twin.control.pid import WheelPID
 from twin.params import ROBOTINO4, RobotParams
-from twin.plants import TwinRobot
-from twin.sim import Obstacle, Perturbation, Twin
+from twin.robot.plants import TwinRobot
+from twin.robot.sim import Obstacle, Perturbation, Twin
 
 
 def robot(params: RobotParams, **kw) -> TwinRobot:

@@ -22,10 +22,10 @@ import time
 import mujoco
 import numpy as np
 
-from twin import sim
 from twin.avoidance import StopAndResume, ir_points_local, obstacle_half_planes, thin
 from twin.planning.planner import plan
-from twin.sensors import ir_distances, laser_scan
+from twin.robot import sim
+from twin.robot.sensors import ir_distances, laser_scan
 from twin.worlds import load_world
 from twin.worlds.clutter import clutter_world
 from twin.worlds.scene import add_world_to_spec

@@ -2,8 +2,8 @@
 
 Every robot runs its whole stack (estimator, LPV-MPC, wheel PID) on the paper's lemniscate (error off),
 robot i's lemniscate centred 2.5 m further along y than robot i-1's (so no two meet; each MPC box moves
-with it), all in one `twin.fleet.Fleet` through `twin.experiments.team`. The one-robot row on the
-package's one-robot path (`twin.sim.Twin`, no fleet) is the reference. Rounds interleave the cases and
+with it), all in one `twin.robot.fleet.Fleet` through `twin.experiments.team`. The one-robot row on the
+package's one-robot path (`twin.robot.sim.Twin`, no fleet) is the reference. Rounds interleave the cases and
 keep the best of ``--repeat`` (the machine is shared). Printed: wall time, physics time, the cost per
 robot over the one-robot path (target ≤ 1.1), and each robot's MSE beside its run alone.
 

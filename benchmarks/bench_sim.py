@@ -27,7 +27,7 @@ import numpy as np
 from mujoco import rollout
 
 from twin import kinematics
-from twin.sim import Twin
+from twin.robot.sim import Twin
 
 PID_PERIOD = 0.05
 """Period of the wheel PID [s] at which a run reads sensors."""

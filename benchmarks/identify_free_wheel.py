@@ -18,7 +18,7 @@ import numpy as np
 from twin import kinematics
 from twin.faults.tolerance import FREE_WHEEL_G1, free_wheel_row
 from twin.params import ROBOTINO4
-from twin.sim import Twin
+from twin.robot.sim import Twin
 
 
 def identify(i: int) -> None:

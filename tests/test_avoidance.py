@@ -19,7 +19,7 @@ from twin.avoidance import (
 )
 from twin.params import ROBOTINO4 as P
 from twin.planning.planner import plan
-from twin.sensors import IR
+from twin.robot.sensors import IR
 from twin.worlds import Box, Cylinder, load_world
 
 R = P.body_radius
@@ -243,7 +243,7 @@ def test_ir_points_land_where_the_sensors_look():
 def test_stop_and_resume_on_the_physical_twin(tmp_path):
     # the twin itself (motors, rollers, contacts) driven at 0.3 m/s toward a box 0.5 m ahead, through the
     # IR model and the stop filter at 20 Hz; the box leaves sideways at t = 5 s (a mocap body)
-    from twin import sim
+    from twin.robot import sim
     from twin.worlds import world_from_dict
     from twin.worlds.scene import robot_contacts
 
@@ -279,8 +279,8 @@ def test_laser_sees_an_unmapped_box_and_the_replan_clears_it():
     # the planner's map is the lab; the scene also has a box on the planned path that the map lacks
     import mujoco
 
-    from twin import sim
-    from twin.sensors import laser_scan
+    from twin.robot import sim
+    from twin.robot.sensors import laser_scan
     from twin.worlds.scene import add_world_to_spec
 
     lab = load_world("lab")

@@ -1,4 +1,4 @@
-"""Obstacle avoidance in the closed loop on the physical twin (`twin.experiments.avoidance`): stop and
+"""Obstacle avoidance in the closed loop on the physical twin (`twin.avoidance.layers`): stop and
 resume, MPC half-planes around a box on the paper's lemniscate, the lab task through the planner, moving
 obstacles and a second robot. Distances are ground truth from the world's geometry (`World.clearance`,
 body radius subtracted); contacts are the twin's own count of robot-body contacts with the world."""

@@ -12,11 +12,11 @@ import pytest
 from twin.calibration import fit as F
 from twin.calibration.drift import PAPER_DRIFT, drift_figures
 from twin.calibration.logs import DriveLog, excitation, read_csv_log, read_log
-from twin.calibration.profiles import load_profile, resolve_with_profile, robot_of
 from twin.cli import main
 from twin.errors import ConfigError
+from twin.experiments.profiles import load_profile, resolve_with_profile, robot_of
 from twin.params import ROBOTINO4, OdometryParams
-from twin.plants import KinematicPlant
+from twin.robot.plants import KinematicPlant
 
 
 # ------------------------------------------------------------------------------- odometry model
@@ -45,7 +45,7 @@ def test_gyro_bias_accumulates_with_time():
 
 
 def test_twin_gyro_heading_follows_the_physical_turn():
-    from twin.sim import Twin
+    from twin.robot.sim import Twin
 
     twin = Twin(replace(ROBOTINO4, odometry=OdometryParams(heading="gyro", gyro_scale=0.99)))
     for _ in range(100):

@@ -31,10 +31,10 @@ import pytest
 from fixtures.served import served
 
 from twin.calibration import fit as F
-from twin.calibration.profiles import load_profile, robot_of
 from twin.cli import main
 from twin.experiments.config import resolve
 from twin.experiments.mirror import run_mirror
+from twin.experiments.profiles import load_profile, robot_of
 
 ROBOT = {
     "radius_scale1": 1.04,

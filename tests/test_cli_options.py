@@ -190,7 +190,7 @@ def _faults_args(*argv):
 
 def test_faults_quick_preset_is_every_kind_on_every_wheel_once():
     from twin.commands.faults import campaign_cases
-    from twin.faults.campaign import CAMPAIGN_KINDS, case_config
+    from twin.experiments.campaign import CAMPAIGN_KINDS, case_config
 
     cases, refs = campaign_cases(_faults_args("--preset", "quick"))
     assert len(cases) == 35 and refs == ["lemniscate"]  # the count the README and --help give
@@ -209,7 +209,7 @@ def test_faults_quick_preset_is_every_kind_on_every_wheel_once():
 
 def test_faults_quick_preset_runs_and_finds_a_locked_wheel(tmp_path, capsys):
     # a cut of the preset through the CLI: wheel 2 locked at 10 s is found within the 0.3 s the campaign
-    # asks of a locked wheel (twin.faults.campaign.DELAY_TARGET)
+    # asks of a locked wheel (twin.experiments.campaign.DELAY_TARGET)
     argv = ["faults", "--preset", "quick", "--kinds", "locked", "--wheels", "2", "--free-runs", "1"]
     assert main([*argv, "--workers", "1", "--out", str(tmp_path), "--json"]) == 0
     k = json.loads(capsys.readouterr().out)["kinds"]["locked"]
@@ -314,7 +314,7 @@ def test_the_readmes_lab_example_reaches_its_goal_with_the_papers_error(tmp_path
 def test_the_goal_is_judged_on_the_window_mean_of_the_truth():
     import numpy as np
 
-    from twin.experiments.avoidance import goal_report
+    from twin.avoidance.layers import goal_report
 
     # a robot that stands at (1, 1) from t = 3 s, its truth scattered by ±5 cm per axis every sample
     rng = np.random.default_rng(0)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from twin.errors import ConfigError
-from twin.estimation import PAPER_ERROR_BOUND, StateEstimator
+from twin.estimation.injected import PAPER_ERROR_BOUND, StateEstimator
 
 TRUTH = np.array([2.0, 1.0, 0.5])
 ODOM = np.array([2.1, 0.9, 0.45])

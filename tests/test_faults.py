@@ -16,13 +16,13 @@ from twin import kinematics
 from twin.cli import main
 from twin.errors import ConfigError
 from twin.experiments import ExperimentConfig, build, run_experiment
-from twin.faults.campaign import Case, _mse_after, case_config, run_case, score
+from twin.experiments.campaign import Case, _mse_after, case_config, run_case, score
 from twin.faults.kinds import parse_fault
 from twin.faults.remote import RemoteMonitor
 from twin.faults.tolerance import constrained_heading, free_wheel_row, free_wheel_twist
-from twin.plants import make_robot
+from twin.robot.plants import make_robot
+from twin.robot.sim import Twin
 from twin.runlog import RESIDUAL_COLUMNS
-from twin.sim import Twin
 
 ONSET = 6.5  # s: every wheel turns at >= 1 rad/s on the lemniscate (wheel 2, the rear one, turns only
 # with ω and stays under 1.1 rad/s; a wheel commanded near rest cannot show a lock)

@@ -12,11 +12,10 @@ import pytest
 from matplotlib.patches import Polygon as PolygonPatch
 from matplotlib.patches import Rectangle
 
+from twin.calibration.identification import PAPER_K, PAPER_TAU, first_order_step, identify_motor
 from twin.experiments import ExperimentConfig, run_experiment
-from twin.experiments.identification import PAPER_K, PAPER_TAU, first_order_step, identify_motor
-from twin.experiments.record import mpc_instants
 from twin.experiments.sweep import Axis, sweep_figures
-from twin.runlog import RunLog
+from twin.runlog import RunLog, mpc_instants
 from twin.viz import figures
 from twin.worlds import load_world
 

@@ -15,13 +15,13 @@ import pytest
 from twin import kinematics
 from twin.calibration import fit as F
 from twin.calibration.logs import excitation
-from twin.calibration.profiles import load_profile, profile_of, resolve_with_profile, robot_of, write_profile
 from twin.control.pid import WheelPID
 from twin.errors import ConfigError
 from twin.experiments import ExperimentConfig
+from twin.experiments.profiles import load_profile, profile_of, resolve_with_profile, robot_of, write_profile
 from twin.params import ROBOTINO4
-from twin.plants import KinematicPlant, TwinRobot
-from twin.sim import Twin, load_spec
+from twin.robot.plants import KinematicPlant, TwinRobot
+from twin.robot.sim import Twin, load_spec
 
 LOOPS = ((0.9, 0.10), (1.1, 0.03), (None, None))
 """(K, τ [s]) of wheels 1..3 in the step test; None: nominal (K = 1, τ = 0.05 s)."""

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from twin.control.pid import PIDGains, WheelPID
-from twin.follow import Follower, LeaderTracker, compose, follow, invert
-from twin.plants import TwinRobot
-from twin.sim import Twin
+from twin.estimation.follow import Follower, LeaderTracker, compose, follow, invert
+from twin.robot.plants import TwinRobot
+from twin.robot.sim import Twin
 from twin.worlds import world_from_dict
 
 

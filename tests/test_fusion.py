@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
+from twin.estimation.fusion import PoseEKF
 from twin.experiments import ExperimentConfig, run_experiment
-from twin.fusion import PoseEKF
 
 LAB = {"world": {"load": "lab"}, "reference.kind": "plan", "reference.goal": [3.2, 3.15, 1.5708],
        "estimator.source": "markers"}  # fmt: skip

@@ -23,6 +23,7 @@ LAYERS: dict[str, int] = {
     "twin.params": 1,
     "twin.kinematics": 1,
     "twin.estimation": 1,
+    "twin.estimation.injected": 1,
     "twin.runlog": 1,
     "twin.planning.references": 1,
     "twin.faults.kinds": 1,
@@ -32,19 +33,19 @@ LAYERS: dict[str, int] = {
     # the layers of Fig. 1 that need no robot: MPC, worlds, sensor models
     "twin.control": 2,
     "twin.worlds": 2,
-    "twin.sensors": 2,
-    "twin.markers": 2,
+    "twin.robot.sensors": 2,
+    "twin.estimation.markers": 2,
     # the robot (physics, its instances, its camera and URDF) and what plans or avoids around it
     "twin.robot": 3,
-    "twin.sim": 3,
-    "twin.fleet": 3,
-    "twin.camera": 3,
-    "twin.urdf": 3,
-    "twin.follow": 3,
-    "twin.fusion": 3,
+    "twin.robot.sim": 3,
+    "twin.robot.fleet": 3,
+    "twin.robot.camera": 3,
+    "twin.robot.urdf": 3,
+    "twin.estimation.follow": 3,
+    "twin.estimation.fusion": 3,
     "twin.planning": 3,
     "twin.avoidance": 3,
-    "twin.plants": 4,
+    "twin.robot.plants": 4,
     # beside the loop: fault diagnosis and tolerance, the robot's REST API, figures and recordings
     "twin.faults": 5,
     "twin.hardware": 5,
@@ -60,15 +61,6 @@ same layer or a lower one."""
 
 KNOWN_UPWARD = {
     # (importer, imported): to go with the house moves (the issue's item 7)
-    ("twin.faults.campaign", "twin.calibration.profiles"),
-    ("twin.faults.campaign", "twin.experiments.config"),
-    ("twin.faults.campaign", "twin.experiments.loop"),
-    ("twin.viz.figures", "twin.experiments.config"),
-    ("twin.viz.figures", "twin.experiments.record"),
-    ("twin.viz.recorder", "twin.experiments.config"),
-    ("twin.viz.live", "twin.experiments.config"),
-    ("twin.viz.live", "twin.experiments.record"),
-    ("twin.faults.campaign", "twin.experiments.record"),
     ("twin.commands.doctor", "twin"),  # the package's location, twin.__file__, for the render check's child
 }
 
@@ -182,8 +174,9 @@ def _cycles() -> list[list[str]]:
 
 def test_the_import_graph_is_read():
     # the parse sees the imports it must (a test that parsed nothing would pass everything)
-    assert "twin.sim" in EDGES["twin.fleet"] and "twin.experiments.loop" in EDGES["twin.experiments.team"]
-    assert "twin.worlds.scene" in EDGES["twin.sim"]  # a lazy import inside a function counts
+    assert "twin.robot.sim" in EDGES["twin.robot.fleet"]
+    assert "twin.experiments.loop" in EDGES["twin.experiments.team"]
+    assert "twin.worlds.scene" in EDGES["twin.robot.sim"]  # a lazy import inside a function counts
     assert len(MODULES) > 80
 
 

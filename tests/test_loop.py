@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 from twin.errors import ConfigError
-from twin.estimation import PAPER_ERROR_BOUND
+from twin.estimation.injected import PAPER_ERROR_BOUND
 from twin.experiments import ExperimentConfig, build, run_experiment
 from twin.experiments.config import PAPER_X0, resolve
 from twin.experiments.loop import STATUS_CODES
 from twin.experiments.record import PAPER_MSE
-from twin.plants import KinematicPlant, TwinRobot, make_robot
 from twin.robot import Robot
+from twin.robot.plants import KinematicPlant, TwinRobot, make_robot
 from twin.runlog import RUN_COLUMNS as COLUMNS
 from twin.runlog import RunLog
 from twin.types import Pose2D, Readings

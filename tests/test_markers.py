@@ -11,11 +11,11 @@ import math
 import numpy as np
 import pytest
 
-from twin.camera import CameraRenderer
 from twin.errors import ConfigError
-from twin.markers import CameraModel, MarkerLocalizer, detect, make_detector, marker_image
+from twin.estimation.markers import CameraModel, MarkerLocalizer, detect, make_detector, marker_image
 from twin.params import ROBOTINO4 as P
-from twin.sim import Twin
+from twin.robot.camera import CameraRenderer
+from twin.robot.sim import Twin
 from twin.worlds import world_from_dict
 
 MARKER_HEIGHT = 0.35

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from twin.params import ROBOTINO4, RobotParams, WheelParams
-from twin.sim import CAMERA, MOTORS, ROBOT_XML, SCENE_XML, WHEELS, Twin, load_spec, roller_name
+from twin.robot.sim import CAMERA, MOTORS, ROBOT_XML, SCENE_XML, WHEELS, Twin, load_spec, roller_name
 
 CHANGED = replace(
     ROBOTINO4,

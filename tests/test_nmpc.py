@@ -149,8 +149,8 @@ def test_nmpc_tracks_at_least_as_well_as_the_lpv_on_the_paper_scenario_and_bette
 @pytest.mark.slow
 def test_locked_wheel_with_nmpc_stays_in_the_box_as_with_the_lpv():
     # the acceptance of tests/test_faults.py's locked-wheel run, with --controller nmpc
+    from twin.experiments.campaign import Case, _mse_after, _Track, case_config
     from twin.experiments.loop import build
-    from twin.faults.campaign import Case, _mse_after, _Track, case_config
 
     def run(kind, onset):
         case = Case(kind, 2 if kind else None, None, onset, 0, "lemniscate", True, 45.0)

@@ -10,11 +10,11 @@ import math
 import numpy as np
 import pytest
 
+from twin.calibration.identification import first_order_step, fit_first_order, identify_motor
 from twin.control.pid import PIDGains, WheelPID, check_rates
 from twin.errors import ConfigError
-from twin.experiments.identification import first_order_step, fit_first_order, identify_motor
 from twin.params import ROBOTINO4 as P
-from twin.plants import KinematicPlant, TwinRobot
+from twin.robot.plants import KinematicPlant, TwinRobot
 
 H = 0.05  # PID period [s]
 

@@ -11,7 +11,7 @@ import pytest
 
 from twin.control import LPVMPC, MPCConfig, RobustMPC, make_mpc, tightening_margins
 from twin.errors import ConfigError
-from twin.estimation import PAPER_ERROR_BOUND
+from twin.estimation.injected import PAPER_ERROR_BOUND
 from twin.experiments import ExperimentConfig, build, run_experiment
 from twin.experiments.loop import make_controller
 from twin.kinematics import rotation

@@ -11,9 +11,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin import sim
 from twin.params import ROBOTINO4 as P
-from twin.sensors import IR, URG04LX, ir_distances, ir_rays, laser_scan, scan0_json
+from twin.robot import sim
+from twin.robot.sensors import IR, URG04LX, ir_distances, ir_rays, laser_scan, scan0_json
 from twin.worlds import world_from_dict
 from twin.worlds.scene import add_world_to_spec
 

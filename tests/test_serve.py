@@ -18,7 +18,7 @@ from twin.hardware import protocol
 from twin.hardware.client import RobotinoClient
 from twin.hardware.server import TwinServer
 from twin.params import ROBOTINO4
-from twin.sensors import IR
+from twin.robot.sensors import IR
 
 
 @pytest.fixture
@@ -44,7 +44,7 @@ def test_client_drives_the_served_twin_and_odometry_agrees(server):
         at_rest = client.odometry()
         # the other endpoints through the client, validated
         assert client.bumper() is False
-        lo, hi = ROBOTINO4.distance_sensor_range[0], IR.out_of_range  # 0.41 m: nothing seen (twin.sensors)
+        lo, hi = ROBOTINO4.distance_sensor_range[0], IR.out_of_range  # 0.41 m: nothing seen
         assert np.all((client.distances() >= lo) & (client.distances() <= hi))
         assert client.power().fields["simulated"] is True
         assert client.fault is None
@@ -174,7 +174,7 @@ def test_json_body_raw_data_put_and_sid_are_all_accepted(server):
     assert [r.json()["applied"] for r in cases][-1] == [0.1, 0.1, 0.1]
     assert requests.get(server.url + protocol.BUMPER + "?sid=x", timeout=1.0).json() == {"value": False}
     d = requests.get(server.url + protocol.DISTANCES, timeout=1.0).json()
-    lo, hi = ROBOTINO4.distance_sensor_range[0], IR.out_of_range  # 0.41 m: nothing seen (twin.sensors)
+    lo, hi = ROBOTINO4.distance_sensor_range[0], IR.out_of_range  # 0.41 m: nothing seen (twin.robot.sensors)
     assert len(d) == 9 and all(lo <= v <= hi for v in d)
     p = protocol.parse_power(requests.get(server.url + protocol.POWER, timeout=1.0).json())
     assert p.fields["simulated"] is True and 20.0 < p.voltage < 30.0

@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 import requests
 
-from twin.calibration.profiles import resolve_with_profile
 from twin.experiments.mirror import make_twin
+from twin.experiments.profiles import resolve_with_profile
 from twin.hardware import protocol
 from twin.hardware.faults import scheduled_faults, wheel_fault_hook
 from twin.hardware.server import TwinServer

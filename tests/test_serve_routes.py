@@ -275,7 +275,7 @@ def _box_bbox(pose):
 
 def _floor_far_edge_row(pose):
     """Row of the far edge (x = max) of the scene's floor plane, straight ahead of a robot heading +x."""
-    from twin.sim import load_spec
+    from twin.robot.sim import load_spec
 
     m = load_spec().compile()
     x_end = m.geom("floor").pos[0] + m.geom("floor").size[0]
@@ -284,7 +284,7 @@ def _floor_far_edge_row(pose):
 
 def _plate_row(pose):
     """Row of the front edge of the robot's own top plate (the dark disc on the chassis), straight ahead."""
-    from twin.sim import load_spec
+    from twin.robot.sim import load_spec
 
     m = load_spec().compile()
     g = m.geom("top_visual")
@@ -422,7 +422,7 @@ def test_browser_origin_with_a_non_json_type_is_refused(server):
 def test_served_twin_in_a_world_serves_its_laser_scan():
     # twin serve --world lab --laser: the robot at the lab's corner (0.4, 0.4), heading +x; /data/scan0 is
     # the laser's scan in the robot's format, and the beams to the right (-90°) end on the wall y = 0
-    from twin.sensors import URG04LX
+    from twin.robot.sensors import URG04LX
     from twin.worlds import load_world
 
     with TwinServer(camera=False, world=load_world("lab"), start_pose=(0.4, 0.4, 0.0), laser=True) as srv:

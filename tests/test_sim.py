@@ -17,9 +17,9 @@ from twin.commands.drive import drive
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4 as P
 from twin.params import OdometryParams
-from twin.plants import KinematicPlant, make_plant
-from twin.sensors import IR
-from twin.sim import Obstacle, Perturbation, Twin
+from twin.robot.plants import KinematicPlant, make_plant
+from twin.robot.sensors import IR
+from twin.robot.sim import Obstacle, Perturbation, Twin
 
 T = 10.0  # [s]
 
@@ -138,7 +138,7 @@ def test_distance_sensor_sees_a_box_at_its_distance():
     )
     tw = Twin(obstacles=boxes, sensor_seed=None)  # noise-free: the Sharp model's geometry alone
     d = tw.distances()
-    # a flat face across a ±6° fan: the beam centroid reads < 2 mm long (twin.sensors)
+    # a flat face across a ±6° fan: the beam centroid reads < 2 mm long (twin.robot.sensors)
     assert d[0] == pytest.approx(0.15, abs=2e-3)
     assert d[3] == pytest.approx(0.10, abs=2e-3)
     lo = P.distance_sensor_range[0]
@@ -532,7 +532,7 @@ def test_gyro_reads_what_the_mujoco_gyro_sensor_does():
 def test_ir_on_an_empty_floor_is_the_cast_reading():
     # on an empty floor the twin skips the ray casts: the readings (noise draws included) must equal what
     # casting the beams gives, with the robot driving and turning
-    from twin.sensors import ir_distances
+    from twin.robot.sensors import ir_distances
 
     fast, cast = Twin(control_period=0.05, sensor_seed=3), Twin(control_period=0.05, sensor_seed=3)
     cast._ir_blind = False  # force the rays

@@ -303,7 +303,7 @@ def test_tracking_error_rises_as_friction_falls_on_the_physical_twin(tmp_path):
 
 
 def test_a_sweep_reusing_compiled_models_gives_the_rows_of_fresh_builds(tmp_path):
-    """Workers copy the compiled model of an earlier run of the same robot (`twin.sim.reusing_models`):
+    """Workers copy the compiled model of an earlier run of the same robot (`twin.robot.sim.reusing_models`):
     two frictions (two models) x two seeds on the twin plant, each worker meeting each model twice, must
     give the rows of a sweep that builds every model, to the last bit of every figure."""
     base = ExperimentConfig().with_overrides({"run.duration": 2.0})
@@ -320,7 +320,7 @@ def test_a_twin_from_the_model_cache_is_a_fresh_twin():
     radius) leaves the next twin's copy as a fresh build's, bit for bit after driving both."""
     import numpy as np
 
-    from twin import sim
+    from twin.robot import sim
 
     def drive(tw):
         tw.reset((1.0, 1.0, 0.0))

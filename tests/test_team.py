@@ -1,4 +1,5 @@
-"""Several Robotinos in one MuJoCo model (`twin.fleet`, `twin.experiments.team`): per-robot handles on one
+"""Several Robotinos in one MuJoCo model (`twin.robot.fleet`, `twin.experiments.team`): per-robot handles on
+one
 physics, robots that see and hit each other, and the packaged follow and rendezvous scenarios."""
 
 import json
@@ -18,8 +19,8 @@ from twin.experiments.team import (
     scenario_path,
     team_config,
 )
-from twin.fleet import Fleet, Member
-from twin.sim import Twin
+from twin.robot.fleet import Fleet, Member
+from twin.robot.sim import Twin
 
 
 def test_a_robot_in_a_fleet_moves_as_a_twin_of_its_own():

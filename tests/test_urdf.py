@@ -9,8 +9,8 @@ import yourdfpy
 
 from twin.cli import main
 from twin.params import ROBOTINO4 as P
-from twin.sim import load_spec
-from twin.urdf import MOUNTS, export_urdf
+from twin.robot.sim import load_spec
+from twin.robot.urdf import MOUNTS, export_urdf
 
 N_FRAMES = 1 + 9 + 1 + 2 + 1  # base_footprint, IR sensors, IMU, laser + camera, camera optical frame
 

@@ -22,8 +22,8 @@ from matplotlib.image import imread
 from twin import cli
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4
+from twin.robot.sim import Twin
 from twin.runlog import TIMESERIES, RunLog
-from twin.sim import Twin
 from twin.viz import figures, read_recording, read_scalars, record_runs, write_run_outputs
 from twin.viz.recorder import TIMELINE, defer_sigint, wheel_frame
 

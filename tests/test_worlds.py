@@ -8,9 +8,9 @@ import pytest
 import shapely
 from shapely.geometry import Point
 
-from twin import sim
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4 as P
+from twin.robot import sim
 from twin.worlds import Box, Cylinder, MovingObstacle, load_world, world_from_dict, world_to_dict
 from twin.worlds.clutter import clutter_world
 from twin.worlds.scene import WorldDriver, add_world_to_spec, robot_contacts

@@ -5,12 +5,12 @@ The layers, in the paper's vocabulary (each a place in the package):
 
 - shared types: `twin.types` (`Pose2D`, `Readings`, …), no MuJoCo, no OSQP
 - robot parameters and kinematics: `ROBOTINO4`, `twin.kinematics`
-- the physical twin: `twin.sim.Twin` (MuJoCo model and data); the robot face `twin.robot.Robot`,
-  the simulated robots `twin.plants.TwinRobot`
+- the physical twin: `twin.robot.sim.Twin` (MuJoCo model and data); the robot face `twin.robot.Robot`,
+  the simulated robots `twin.robot.plants.TwinRobot`
 - path planning: `twin.planning.make_reference`
 - high-level control (MPC on OSQP): `twin.control.make_mpc`, `MPCConfig`
 - low-level control (wheel-speed PID): `twin.control.pid.WheelPID`
-- state estimation: `twin.estimation`
+- state estimation: `twin.estimation.injected`
 - experiments: `ExperimentConfig`, `build` (→ a step-wise `Experiment`), `run_experiment`
 - hardware (REST client and server): `twin.hardware`
 - visual logs: `twin.viz`

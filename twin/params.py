@@ -1,6 +1,6 @@
 """Robot parameters of the Festo Robotino 4: the one source of truth.
 
-Every number the package needs about the robot lives here. ``twin.sim.load_spec`` writes them into the
+Every number the package needs about the robot lives here. ``twin.robot.sim.load_spec`` writes them into the
 MJCF at load time (masses, inertias, wheel poses from L and α, the rollers from the radius and the counts,
 motors, sensor sites, timestep), so the numbers in ``twin/assets/robotino4.xml`` are placeholders that
 only keep the file loadable on its own; ``tests/test_model.py`` compiles changed parameters and checks
@@ -177,7 +177,7 @@ class RobotParams:
             0 → 3000 rpm in 0.25 s. It is consistent with the paper's identification (§3.1.2): a
             1000 rpm step ramped over 83 ms passes 63 % at 52 ms, which a first order reads as
             τ = 0.05 s (with `motor_lag` behind it `twin identify-motor` gives K = 1.010,
-            τ = 0.052 s). `twin.sim.Twin` ramps every physics step and scales the three wheels'
+            τ = 0.052 s). `twin.robot.sim.Twin` ramps every physics step and scales the three wheels'
             change together, so the robot keeps the commanded direction while it accelerates. It takes
             the start-up wheel spin from 65 % to 3 % and the wheels' time off the floor from 0.21 % to 0
             (`benchmarks/bench_physics_quality.py`).
@@ -214,9 +214,10 @@ class RobotParams:
             43.3°; taken for the 4:3 image too (a 4:3 mode crops the sides of the 16:9 sensor; Logitech
             does not give the 4:3 modes' field).
         camera_resolution: Width and height of the camera's image in [px] for the marker fixes
-            (`twin.markers`): 640 × 480, a 4:3 mode the C920 streams at 30 fps (Logitech's data sheet
+            (`twin.estimation.markers`): 640 × 480, a 4:3 mode the C920 streams at 30 fps (Logitech's data
+            sheet
             lists 640 × 480 among its modes). With 43.3° vertical that is a focal length of 604 px and
-            55.9° horizontally. ``/cam0`` serves the same camera at `twin.camera.SIZE`.
+            55.9° horizontally. ``/cam0`` serves the same camera at `twin.robot.camera.SIZE`.
         camera_frame_rate: Frames per second the camera delivers in [1/s] (the C920's 30 fps). The
             twin renders only the frames the marker estimator uses (`MarkerParams.fix_rate`).
     """
@@ -413,7 +414,8 @@ ROBOTINO4 = RobotParams()
 
 @dataclass(frozen=True)
 class MarkerParams:
-    """The fiducial-marker pipeline (`twin.markers`, `twin.fusion`): markers, detector, fixes, filter.
+    """The fiducial-marker pipeline (`twin.estimation.markers`, `twin.estimation.fusion`): markers, detector,
+    fixes, filter.
 
     Attributes:
         dictionary: OpenCV ArUco dictionary of every marker (``cv2.aruco.DICT_4X4_50``: ids 0-49, the
@@ -425,7 +427,7 @@ class MarkerParams:
         latency: Time from a frame's exposure to its fix being usable in [s]: a 30-fps frame's readout and
             USB transfer (33 ms) plus the detection on the robot's PC (tens of ms); an assumption, to be
             measured on a robot. The filter applies a fix at the frame's time and replays the odometry
-            since (`twin.fusion.PoseEKF`).
+            since (`twin.estimation.fusion.PoseEKF`).
         min_side: A marker whose image side is shorter gives no fix, in [px]: below it the corner noise
             (`corner_sigma`) makes the fix worse than the odometry; with 0.2 m markers at 604 px focal
             length that is 6 m.

@@ -227,3 +227,8 @@ class RunWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def mpc_instants(t_end: float, ts: float) -> np.ndarray:
+    """The MPC instants t_k = k·ts [s], k = 0..round(t_end / ts), rounded to 1 ns (to match rows' ``t``)."""
+    return np.round(np.arange(0, round(t_end / ts) + 1) * ts, 9)

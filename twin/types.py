@@ -86,7 +86,7 @@ CAPABILITIES = ("odometry", "wheels", "motor_effort", "gyro", "distances", "bump
 - ``gyro``: a yaw-rate gyro;
 - ``distances``: the nine IR distance sensors;
 - ``bumper``: the bumper switch;
-- ``scan``: the optional laser scanner (`twin.sensors.LaserScan`);
+- ``scan``: the optional laser scanner (`twin.robot.sensors.LaserScan`);
 - ``truth``: ground truth (simulated robots only).
 """
 

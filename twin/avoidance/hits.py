@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from twin.params import ROBOTINO4, RobotParams
-from twin.sensors import LaserScan
+from twin.robot.sensors import LaserScan
 
 OBSTACLE_BELOW = 0.35
 """An IR reading below this is an obstacle [m] (the clients' threshold; nothing in range reads 0.41)."""

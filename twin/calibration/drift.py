@@ -16,8 +16,8 @@ import numpy as np
 
 from twin.control.pid import WheelPID
 from twin.params import ROBOTINO4, RobotParams
-from twin.plants import TwinRobot
-from twin.sim import Perturbation, Twin
+from twin.robot.plants import TwinRobot
+from twin.robot.sim import Perturbation, Twin
 
 PAPER_DRIFT = {"x_cm_per_m": 5.0, "y_cm_per_m": 5.0, "rotation_deg": 2.0}
 """The paper's lab figures (§3.1)."""

@@ -39,8 +39,8 @@ from twin.calibration.logs import DriveLog
 from twin.control.pid import WheelPID
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4, RobotParams
-from twin.plants import TwinRobot
-from twin.sim import Perturbation, Twin
+from twin.robot.plants import TwinRobot
+from twin.robot.sim import Perturbation, Twin
 
 ROTATION_LENGTH = 0.2
 """Weight of heading residuals in [m/rad]: a heading error counts like the displacement it makes at the

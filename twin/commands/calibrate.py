@@ -59,8 +59,8 @@ def run(args: argparse.Namespace) -> Summary:
 
     from twin.calibration import fit as F
     from twin.calibration.logs import read_log
-    from twin.calibration.profiles import check_profile_out, load_profile, profile_of, robot_of, write_profile
     from twin.errors import ConfigError
+    from twin.experiments.profiles import check_profile_out, load_profile, profile_of, robot_of, write_profile
 
     if not 0.002 <= args.pid_period <= 1.0 or not math.isfinite(args.pid_period):
         raise ConfigError(f"--pid-period must be in [0.002, 1] s, got {args.pid_period}")

@@ -9,7 +9,7 @@
 - the rerun viewer: the ``rerun`` binary installed with rerun-sdk runs and matches the SDK's version,
   whether a native window could open here (a display, the native viewer built in) or else the web
   viewer can be served (``twin view RUN --web``); no window is opened;
-- the real-time factor: a short rollout of the twin (`twin.sim.Twin`, 10 ms control periods), simulated
+- the real-time factor: a short rollout of the twin (`twin.robot.sim.Twin`, 10 ms control periods), simulated
   time over wall time.
 
 Every check is essential (exit code 1 when one fails, naming it): a missing or out-of-range package, no
@@ -140,7 +140,7 @@ def check_versions() -> dict[str, Any]:
 
 
 def check_render() -> dict[str, Any]:
-    """One small frame from the robot's camera, rendered in a child process (`twin.camera.selftest`)."""
+    """One small frame from the robot's camera, rendered in a child process (`twin.robot.camera.selftest`)."""
     import twin
 
     env = dict(os.environ)
@@ -148,7 +148,7 @@ def check_render() -> dict[str, Any]:
     env["MUJOCO_GL"] = in_effect or "egl"
     root = str(Path(twin.__file__).resolve().parent.parent)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
-    code = "import json; from twin.camera import selftest; print(json.dumps(selftest()))"
+    code = "import json; from twin.robot.camera import selftest; print(json.dumps(selftest()))"
     try:
         proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                               timeout=RENDER_TIMEOUT)  # fmt: skip
@@ -169,7 +169,7 @@ def check_render() -> dict[str, Any]:
         gpu = f", {res['renderer']}" if res.get("renderer") else ""
         res["message"] = f"ok: {how}{gpu}, first frame in {res.get('seconds', math.nan):.2f} s"
     else:
-        from twin.camera import GL_HINT
+        from twin.robot.camera import GL_HINT
 
         err = res.get("error", "unknown error")
         hint = "" if GL_HINT in err else f"; {GL_HINT}"
@@ -225,7 +225,7 @@ def check_realtime(duration: float) -> dict[str, Any]:
     """Simulated over wall time of the twin driven at a constant twist (physics and its Python layer)."""
     import numpy as np
 
-    from twin.sim import Twin
+    from twin.robot.sim import Twin
 
     twin = Twin()
     twin.reset((0.0, 0.0, 0.0))

@@ -19,8 +19,8 @@ from twin.cli import Summary
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4
 from twin.progress import progress
+from twin.robot.sim import Twin
 from twin.runlog import RunWriter
-from twin.sim import Twin
 from twin.types import Pose2D
 
 MAX_DURATION = 3600.0
@@ -123,8 +123,8 @@ def robot_twin(profile: str | Path | None, config: Path | None) -> Twin:
     ``[robot]``; nominal without either); only the robot's tables are used."""
     if profile is None and config is None:
         return Twin()
-    from twin.calibration.profiles import robot_config
-    from twin.sim import Perturbation
+    from twin.experiments.profiles import robot_config
+    from twin.robot.sim import Perturbation
 
     r = robot_config(profile, config)
     return Twin(r.params(), perturbation=Perturbation(floor_friction=r.floor))

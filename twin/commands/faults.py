@@ -1,5 +1,5 @@
 """``twin faults``: the fault campaign (kind × wheel × onset × seed × reference, paper noise on) in parallel
-processes; a table, a confusion-matrix figure and ``campaign.json`` (`twin.faults.campaign`); each run is
+processes; a table, a confusion-matrix figure and ``campaign.json`` (`twin.experiments.campaign`); each run is
 journalled to ``runs.jsonl`` as it finishes, and Ctrl-C or SIGTERM scores and writes the runs finished
 (``interrupted`` in the summary, exit code 130 / 143).
 
@@ -106,7 +106,7 @@ def _list(name: str, text: str, conv: Any) -> list[Any]:
 
 
 def _kinds(text: str | None) -> list[tuple[str, float | None]]:
-    from twin.faults.campaign import CAMPAIGN_KINDS
+    from twin.experiments.campaign import CAMPAIGN_KINDS
     from twin.faults.kinds import FAULT_KINDS
 
     if text is None:
@@ -129,12 +129,12 @@ def _fmt(v: Any, spec: str = ".3g") -> str:
 
 def campaign_cases(args: argparse.Namespace) -> tuple[list[Any], list[str]]:
     """The campaign's runs and references that the options (over ``--preset``) describe, validated."""
-    from twin.faults.campaign import Case, default_cases
+    from twin.experiments.campaign import Case, default_cases
     from twin.planning.references import REFERENCES
 
     apply_preset(args)
     if args.profile is not None:
-        from twin.calibration.profiles import load_profile
+        from twin.experiments.profiles import load_profile
 
         load_profile(args.profile)  # a bad profile is a one-line error before anything runs
     refs = _list("references", args.references, str)
@@ -170,7 +170,7 @@ def campaign_cases(args: argparse.Namespace) -> tuple[list[Any], list[str]]:
 
 
 def run(args: argparse.Namespace) -> Summary:
-    from twin.faults.campaign import calibrate, confusion_figure, run_matrix, score
+    from twin.experiments.campaign import calibrate, confusion_figure, run_matrix, score
     from twin.progress import progress
 
     cases, refs = campaign_cases(args)

@@ -16,9 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from twin._validate import output_dir
-from twin.cli import Summary
-from twin.errors import ConfigError
-from twin.experiments.identification import (
+from twin.calibration.identification import (
     LOOPS,
     PAPER_K,
     PAPER_TAU,
@@ -26,7 +24,9 @@ from twin.experiments.identification import (
     first_order_step,
     identify_motor,
 )
-from twin.plants import PLANTS
+from twin.cli import Summary
+from twin.errors import ConfigError
+from twin.robot.plants import PLANTS
 
 SAMPLES_FILE = "samples.csv"
 SUMMARY_FILE = "summary.json"
@@ -113,7 +113,7 @@ def write_outputs(ident: MotorIdentification, out: Path) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> Summary:
-    from twin.calibration.profiles import robot_config
+    from twin.experiments.profiles import robot_config
 
     robot = robot_config(args.profile, args.config)
     plant = args.plant if args.plant is not None else robot.plant

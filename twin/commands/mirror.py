@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> Summary:
     # precedence: these defaults < the profile < the TOML file < command-line options
     base = {"estimator.source": "odometry", "estimator.noise": 0.0}
     if args.profile is not None:
-        from twin.calibration.profiles import resolve_with_profile
+        from twin.experiments.profiles import resolve_with_profile
 
         cfg = resolve_with_profile(args.profile, args.config, cli, base=base)
     else:

@@ -20,7 +20,7 @@ from typing import Any
 from twin._validate import missing_dirs, output_dir, remove_if_empty, timestamped_dir
 from twin.cli import Summary
 from twin.errors import ConfigError
-from twin.estimation import DISTRIBUTIONS, SOURCES
+from twin.estimation.injected import DISTRIBUTIONS, SOURCES
 from twin.experiments import config as exp_config
 from twin.planning.references import REFERENCES
 from twin.robot import PLANTS
@@ -221,7 +221,7 @@ def world_overrides(args: argparse.Namespace) -> dict[str, Any]:
     one is a one-line error before anything runs)."""
     ov: dict[str, Any] = {}
     if args.world is not None:
-        from twin.experiments.config import load_config_world
+        from twin.worlds import load_config_world
 
         load_config_world({"load": args.world})
         ov["world"] = {"load": args.world}
@@ -382,7 +382,7 @@ def run(args: argparse.Namespace) -> Summary:
     if team is not None:
         return team if isinstance(team, Summary) else _run_team(args, team)
     if args.profile is not None:
-        from twin.calibration.profiles import resolve_with_profile
+        from twin.experiments.profiles import resolve_with_profile
 
         cfg = resolve_with_profile(args.profile, args.config, overrides(args))
     else:
@@ -390,7 +390,7 @@ def run(args: argparse.Namespace) -> Summary:
     out = args.out if args.out is not None else _default_out()
     new_dirs = missing_dirs(out)
     out = output_dir("--out", out, force=args.force)
-    from twin.estimation import PAPER_ERROR_BOUND
+    from twin.estimation.injected import PAPER_ERROR_BOUND
     from twin.experiments.record import SUMMARY_FILE, run_experiment
 
     result = None

@@ -31,7 +31,7 @@ from twin.cli import Summary
 from twin.errors import ConfigError
 from twin.hardware.server import ROUTES, TIME_FACTOR_RANGE, TWIN_ROUTES, RealTimeStats, TwinServer
 from twin.params import ROBOTINO4, RobotParams
-from twin.sim import Perturbation
+from twin.robot.sim import Perturbation
 
 MAX_DURATION = 7 * 24 * 3600.0
 """Longest ``--duration`` in [s] (a week; without it the twin serves until stopped)."""
@@ -132,7 +132,7 @@ def robot_of_args(args: argparse.Namespace) -> tuple[RobotParams, Perturbation]:
     s = in_range("--wheel-radius-scale", args.wheel_radius_scale, 0.5, 2.0)
     params, floor = ROBOTINO4, None
     if getattr(args, "profile", None) is not None:
-        from twin.calibration.profiles import load_profile, robot_of
+        from twin.experiments.profiles import load_profile, robot_of
 
         params, floor = robot_of(load_profile(args.profile))
     if rf is not None:  # a wheel's own roller friction wins over the robot's: set it on every wheel

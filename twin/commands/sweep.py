@@ -86,8 +86,8 @@ def build_sweep(args: argparse.Namespace) -> Any:
 
     data = load_toml(args.config) if args.config is not None else {}
     if getattr(args, "profile", None) is not None:  # defaults <- profile <- --config <- --set
-        from twin.calibration.profiles import load_profile
         from twin.experiments.config import merge
+        from twin.experiments.profiles import load_profile
 
         data = merge(load_profile(args.profile), data)
     axes = [parse_axis(item) for item in args.set]

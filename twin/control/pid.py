@@ -46,7 +46,8 @@ def ramp_step(
     u0: list[float], target: list[float], ramp: float | None, dt: float
 ) -> tuple[list[float], float]:
     """The set points after one period ``dt`` [s] of the motor controller's ramp (``ramp`` [rad/s²], the
-    three wheels' change scaled together as `twin.sim.Twin` does; None: a step) and the time it ramped."""
+    three wheels' change scaled together as `twin.robot.sim.Twin` does; None: a step) and the time it
+    ramped."""
     d = [t - u for t, u in zip(target, u0, strict=True)]
     big = max(abs(x) for x in d)
     if ramp is None or big == 0.0:
@@ -65,7 +66,8 @@ class PIDGains:
         kd: Derivative gain in [s] (on the measurement, so a reference step does not kick).
         model_gain: K of the reference model K/(τs + 1) [-].
         model_tau: τ of the reference model in [s]; 0 compares the measurement with the raw reference.
-            None: the motor of the plant the PID drives (`WheelPID.follow`, which `twin.plants.TwinRobot`
+            None: the motor of the plant the PID drives (`WheelPID.follow`, which
+            `twin.robot.plants.TwinRobot`
             calls), else the identified first order (`RobotParams.motor_response_time`).
         model_ramp: Rate limit of the reference model's set point in [rad/s²] (the motor controller's
             ramp), with ``model_tau`` given; None: none.

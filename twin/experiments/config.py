@@ -41,11 +41,11 @@ import tomli_w
 
 from twin.control.mpc.config import CONTROLLERS, MPCConfig
 from twin.errors import ConfigError
-from twin.estimation import DISTRIBUTIONS, SOURCES
+from twin.estimation.injected import DISTRIBUTIONS, SOURCES
 from twin.faults import thresholds as th
 from twin.faults.kinds import FAULT_KINDS, check_fault
 from twin.params import ROBOTINO4, OdometryParams, RobotParams, WheelParams
-from twin.planning.references import REFERENCES
+from twin.planning.references import PLAN, REFERENCES
 from twin.robot import PLANTS
 from twin.schema import Section, describe, param, section, sections, set_dotted
 
@@ -125,33 +125,10 @@ WORLD_DOC = (
     "goal), or load = 'lab' | 'box' | 'clutter:SEED' | FILE; empty: the bare floor"
 )
 AVOID_MODES = ("off", "stop", "mpc", "replan")
-"""Avoidance modes (`twin.experiments.avoidance`)."""
+"""Avoidance modes (`twin.avoidance.layers`)."""
 AVOID_SENSORS = ("ir", "laser", "both")
 """Which range sensors the avoidance layer uses."""
-GOAL_WINDOW = 2.0
-"""Window [s] over which the true position is averaged to judge the goal
-(`twin.experiments.avoidance.goal_report`); also the settle a planned run ends with
-(`twin.experiments.loop.PLAN_SETTLE`)."""
-PLAN = "plan"
-"""``reference.kind`` for the map planner's path to ``reference.goal`` (`twin.planning.planner`)."""
 
-
-def load_config_world(table: Mapping[str, Any]) -> Any:
-    """The `twin.worlds.World` a ``[world]`` table describes, or None for an empty one (ConfigError
-    naming the bad key otherwise)."""
-    from twin.worlds import load_world, world_from_dict
-
-    if not table:
-        return None
-    if "load" in table:
-        extra = sorted(set(table) - {"load"})
-        if extra:
-            raise ConfigError(f"world: 'load' takes no other keys, got {', '.join(extra)}")
-        name = table["load"]
-        if not isinstance(name, str):
-            raise ConfigError(f"world.load must be a world name or TOML file, got {name!r}")
-        return load_world(name)
-    return world_from_dict({"world": dict(table)})
 
 
 class ReferenceConfig(Section):
@@ -250,7 +227,7 @@ class PIDConfig(Section):
 
 
 class AvoidanceConfig(Section):
-    """Obstacle avoidance (paper Fig. 1), `twin.experiments.avoidance`: ``stop`` brakes before contact
+    """Obstacle avoidance (paper Fig. 1), `twin.avoidance.layers`: ``stop`` brakes before contact
     and resumes (the reference clock waits), ``mpc`` puts the map's and the sensed obstacles into the MPC
     as half-planes, ``replan`` plans again around what the sensors see (needs a world with a goal)."""
 
@@ -460,7 +437,7 @@ def resolve(
     profile: Mapping[str, Any] | None = None,
 ) -> ExperimentConfig:
     """Defaults ← dotted ``base`` (a command's own defaults) ← ``profile`` (a calibration profile's data,
-    `twin.calibration.profiles.load_profile`) ← TOML file ← dotted ``overrides`` (None values ignored),
+    `twin.experiments.profiles.load_profile`) ← TOML file ← dotted ``overrides`` (None values ignored),
     validated; an error in the file names it."""
     data: dict[str, Any] = {}
     for key, value in (base or {}).items():

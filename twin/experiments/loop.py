@@ -15,11 +15,11 @@ Samples are taken at t = t_k + j · pid_period *before* that period's PID update
 robot at t_{k+1}. After the last step, `finish` takes the final sample. A run also ends early when the
 fallback has brought the robot to a stop (``stopped`` says why). Any exception stops the robot first.
 
-With a ``[world]`` the simulated robot drives in it (`twin.sim.Twin(world=...)`), the MPC's position box
+With a ``[world]`` the simulated robot drives in it (`twin.robot.sim.Twin(world=...)`), the MPC's position box
 is the world's ``bounds``, ``reference.kind = "plan"`` is the map planner's path from the start to the goal
 (`twin.planning.planner.plan`, with ``avoidance.margin``; the run settles `PLAN_SETTLE` s after it ends)
-and a `twin.experiments.avoidance.WorldMonitor` watches contacts, clearance and the goal. ``[avoidance]``
-puts its layers around the MPC and the robot (`twin.experiments.avoidance`); the experiment calls their
+and a `twin.avoidance.layers.WorldMonitor` watches contacts, clearance and the goal. ``[avoidance]``
+puts its layers around the MPC and the robot (`twin.avoidance.layers`); the experiment calls their
 ``before_step`` / ``after_step`` hooks.
 """
 
@@ -33,22 +33,22 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from twin.avoidance.layers import GOAL_WINDOW
 from twin.errors import ConfigError
-from twin.estimation import PAPER_ERROR_BOUND, StateEstimator
+from twin.estimation.injected import PAPER_ERROR_BOUND, StateEstimator
 from twin.experiments.config import (
-    GOAL_WINDOW,
     PAPER_X0,
     PLAN,
     ExperimentConfig,
     is_paper_lemniscate,
-    load_config_world,
 )
 from twin.robot import Robot
 from twin.types import Readings
+from twin.worlds import load_config_world
 
 PLAN_SETTLE = GOAL_WINDOW
 """Seconds a planned run goes on after its reference has arrived [s] (the MPC settles on the goal; the
-goal is judged on the true position averaged over them, `twin.experiments.avoidance.goal_report`)."""
+goal is judged on the true position averaged over them, `twin.avoidance.layers.goal_report`)."""
 STATUS_CODES = {"solved": 0, "shifted": 1, "stopping": 2}
 """Numeric codes of the MPC's mode in the ``status`` / ``mpc_mode`` columns."""
 
@@ -133,16 +133,17 @@ class Experiment:
     reference: Any
     mpc: Any
     estimator: Any
-    """`twin.estimation.StateEstimator`, or `twin.fusion.MarkerEstimator` for ``markers``."""
+    """`twin.estimation.injected.StateEstimator`, or `twin.estimation.fusion.MarkerEstimator` for
+    ``markers``."""
     x0: np.ndarray
     duration: float
     observers: list[Any] = field(default_factory=list)
     world: Any = None
     """The `twin.worlds.World` the robot stands in, else None."""
     avoidance: Any = None
-    """The obstacle-avoidance layers (`twin.experiments.avoidance.AvoidanceLayers`) when on, else None."""
+    """The obstacle-avoidance layers (`twin.avoidance.layers.AvoidanceLayers`) when on, else None."""
     monitor: Any = None
-    """The world's collision and clearance monitor (`twin.experiments.avoidance.WorldMonitor`), else None."""
+    """The world's collision and clearance monitor (`twin.avoidance.layers.WorldMonitor`), else None."""
     injector: Any = None
     """The fault injector (`twin.faults.inject.FaultInjector`) when faults are configured, else None."""
     diagnosis: Any = None
@@ -438,8 +439,8 @@ def make_plant_robot(cfg: ExperimentConfig, world: Any = None) -> Robot:
     """The configured simulated robot in ``world``: the plant with J and the wheel PID in front (the IR
     and laser noise seeded by ``run.seed``)."""
     from twin.control.pid import PIDGains, WheelPID
-    from twin.plants import KinematicPlant, TwinRobot
-    from twin.sim import Perturbation, Twin
+    from twin.robot.plants import KinematicPlant, TwinRobot
+    from twin.robot.sim import Perturbation, Twin
 
     r = cfg.robot
     period = cfg.pid_period
@@ -506,7 +507,7 @@ def build(
     est = config.estimator
     estimator: Any
     if est.source == "markers":
-        from twin.fusion import MarkerEstimator
+        from twin.estimation.fusion import MarkerEstimator
 
         plant = getattr(robot, "plant", None)
         if plant is None or not hasattr(plant, "model"):
@@ -523,7 +524,7 @@ def build(
         config, robot, reference, mpc, estimator, x0, n * config.controller.ts, world=world, avoidance=layers
     )
     if world is not None:
-        from twin.experiments.avoidance import WorldMonitor
+        from twin.avoidance.layers import WorldMonitor
 
         plant = getattr(robot, "plant", None)
         exp.monitor = WorldMonitor(world, plant, config.avoidance.goal_tolerance, goal_window=settle)
@@ -546,7 +547,7 @@ def _avoidance(
 ) -> tuple[Any, Any, Any, Any]:
     """The avoidance layers of ``cfg.avoidance`` around the robot, the reference and the MPC."""
     from twin.avoidance import Replanner
-    from twin.experiments.avoidance import (
+    from twin.avoidance.layers import (
         AvoidanceLayers,
         ObstacleMPC,
         PausedReference,

@@ -1,7 +1,7 @@
 """Mirror runs: the control stack drives the robot at a URL while a local twin replays the same commands.
 
 `MirroredRobot` is a `twin.robot.Robot` made of two: a `RobotinoClient` (the robot, in real time) and a
-`TwinReplay` (the twin, a `twin.plants.TwinRobot` simulated in its own process). The control stack
+`TwinReplay` (the twin, a `twin.robot.plants.TwinRobot` simulated in its own process). The control stack
 (`twin.experiments.run_experiment`) closes its loop on the *robot's* odometry; every command it sends goes
 to the robot and, time-stamped on the robot's clock, into the twin's queue; the twin replays the stream in
 its process (each command at its time, to the twin's 10 ms control period), open loop beside the robot. So
@@ -69,10 +69,10 @@ from twin.faults.remote import SERVED_TAU, RemoteMonitor
 from twin.hardware import protocol
 from twin.hardware.client import RobotFault, RobotinoClient
 from twin.hardware.protocol import ProtocolError
-from twin.plants import TwinRobot
+from twin.robot.plants import TwinRobot
+from twin.robot.sim import Perturbation, Twin
 from twin.runlog import RunLog, RunWriter
 from twin.serialize import jsonable
-from twin.sim import Perturbation, Twin
 from twin.types import Pose2D, Readings
 
 TWIN_PERIOD = 0.01
@@ -305,7 +305,7 @@ class TwinReplay:
 
     Args:
         cfg: The run's `twin.experiments.ExperimentConfig` (the twin is `make_twin` of it).
-        perturbation: Departures of the twin from ``cfg.robot`` (`twin.sim.Perturbation`).
+        perturbation: Departures of the twin from ``cfg.robot`` (`twin.robot.sim.Perturbation`).
         out: Mirror run folder (the twin writes ``twin/timeseries.csv`` there), None: no file.
         step_hook: Called in the twin's process after every 10 ms step (e.g. to slow it down in a test);
             must be picklable.

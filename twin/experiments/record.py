@@ -8,7 +8,7 @@
     plans.npz         the MPC's predicted horizons x(0..Hp|k) at every MPC step
     summary.json      MSE per axis, solve times, fallback counts, constraint checks, timing; in a world
                       also collisions, min_clearance [m], reached_goal, time_to_goal [s], stops
-                      (`twin.experiments.avoidance`)
+                      (`twin.avoidance.layers`)
 
 The row at an MPC instant carries that step's estimate, command, solve_time and status; ``solve_time``,
 ``status`` and ``mpc_mode`` are NaN between MPC steps, the estimate and the command are held. θ columns
@@ -36,8 +36,9 @@ import numpy as np
 from twin.energy import EnergyMeter, drain
 from twin.experiments.config import ExperimentConfig
 from twin.experiments.loop import STATUS_CODES, Experiment, Sample, StepRecord, build
+from twin.faults.report import fault_report
 from twin.kinematics import unwrap_near, wrap_angle
-from twin.runlog import RESIDUAL_COLUMNS, RUN_COLUMNS, XYT, RunLog, RunWriter
+from twin.runlog import RESIDUAL_COLUMNS, RUN_COLUMNS, XYT, RunLog, RunWriter, mpc_instants
 from twin.serialize import jsonable
 
 PAPER_MSE = {"x": 6.1161e-5, "y": 5.5428e-5, "theta": 1.1667e-6}
@@ -270,10 +271,6 @@ def run_experiment(
 
 
 # -------------------------------------------------------------------------------------- summary
-def mpc_instants(t_end: float, ts: float) -> np.ndarray:
-    """The MPC instants t_k = k·ts [s], k = 0..round(t_end / ts), rounded to 1 ns (to match rows' ``t``)."""
-    return np.round(np.arange(0, round(t_end / ts) + 1) * ts, 9)
-
 
 def mse_at(log: RunLog, times: np.ndarray, est: str = "true") -> dict[str, float]:
     """Per-axis MSE of ``<axis>_<est>`` against the reference at the rows whose ``t`` is in ``times``."""
@@ -382,7 +379,7 @@ def summarize(exp: Experiment, log: RunLog, steps: list[StepRecord]) -> dict[str
 def estimation_report(exp: Experiment, log: RunLog, times: np.ndarray) -> dict[str, Any]:
     """What the MPC saw against the truth at the MPC instants ``times``: ``rms_position``, ``max_position``
     [m], ``rms_heading`` [rad]; with the ``markers`` source also ``fixes``, ``max_gap`` [s] (the longest time
-    without an applied fix) and the filter's σ (`twin.fusion.MarkerEstimator.report`)."""
+    without an applied fix) and the filter's σ (`twin.estimation.fusion.MarkerEstimator.report`)."""
     idx = np.flatnonzero(np.isin(np.round(log["t"], 9), np.round(times, 9)))
     e = np.hypot(log["x_est"][idx] - log["x_true"][idx], log["y_est"][idx] - log["y_true"][idx])
     eth = wrap_angle(log["theta_est"][idx] - log["theta_true"][idx])
@@ -400,31 +397,11 @@ def estimation_report(exp: Experiment, log: RunLog, times: np.ndarray) -> dict[s
     return out
 
 
-def fault_report(exp: Experiment) -> dict[str, Any]:
-    """The ``faults`` block: injected, detected (with ``t_onset``), reconfigured, events, monitor cost.
-
-    ``injected``: ``{kind, wheel (1-3 or null), t [s], value, t_config}``; ``detected``: ``{kind, wheel,
-    t (confirmed) [s], t_onset [s], value (estimate), evidence}``; ``reconfigured``: ``{kind, wheel, t,
-    action}``; ``events``: e.g. ``{event: "handover", t, wheels}``; ``diagnosis``: whether the monitor and
-    the tolerance ran (the monitor's wall time is ``timing.diagnosis_s``)."""
-    inj, mon, tol = exp.injector, exp.diagnosis, exp.tolerance
-    return {
-        "injected": [f.as_dict() for f in inj.injected] if inj is not None else [],
-        "pending": [{"kind": f.kind, "wheel": f.wheel, "t": f.t} for f in inj.pending]
-        if inj is not None
-        else [],
-        "detected": [d.as_dict() for d in mon.detections] if mon is not None else [],
-        "reconfigured": [r.as_dict() for r in tol.reconfigured] if tol is not None else [],
-        "events": list(tol.events) if tol is not None else [],
-        "thresholds": dict(vars(mon.th)) if mon is not None else None,
-        "diagnosis": {"enabled": mon is not None, "tolerance": tol is not None},
-    }
-
 
 def simulated_report(robot: Any) -> dict[str, Any]:
     """What a simulated robot adds to the summary: limited wheel commands, MuJoCo warnings, and its
     physics / PID wall time [s] (``timing``); empty for a real robot."""
-    from twin.plants import TwinRobot
+    from twin.robot.plants import TwinRobot
 
     robot = getattr(robot, "wrapped", robot)  # behind an avoidance layer
     if not isinstance(robot, TwinRobot):

@@ -432,12 +432,12 @@ def failed_row(task: Mapping[str, Any], error: str, wall_time: float | None = No
 def execute(task: Mapping[str, Any]) -> dict[str, Any]:
     """Run one task (see `Sweep`/`_task`) and return its row; an exception in the run becomes its error."""
     from twin.experiments.record import run_experiment
-    from twin.sim import reusing_models
+    from twin.robot.sim import reusing_models
 
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         cfg = ExperimentConfig.from_dict(task["config"])
-        # a worker's runs of the same robot share one compiled model (`twin.sim.reusing_models`)
+        # a worker's runs of the same robot share one compiled model (`twin.robot.sim.reusing_models`)
         live = None
         if task.get("live"):  # a single run streamed to a viewer (`twin.viz.live`)
             from twin.viz.live import Endpoint, LiveStream, attach
@@ -525,8 +525,8 @@ class _Slot:
 
 WORKER_IMPORTS = (
     "twin.experiments.record",
-    "twin.sim",
-    "twin.plants",
+    "twin.robot.sim",
+    "twin.robot.plants",
     "twin.control.mpc",
     "twin.control.pid",
     "twin.planning",

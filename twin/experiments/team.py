@@ -5,7 +5,7 @@ A team configuration is today's experiment tables plus one ``[[robots]]`` table 
 robot parameters, faults) and an optional ``[scenario]`` table (``kind = "follow" | "rendezvous"`` and its
 settings; role ``parked``: the robot stands at its start). Robot i's ``run.seed`` is the shared seed + i
 unless its table sets one. `build_team` puts the
-robots into one `twin.fleet.Fleet` and builds each one's stack with `twin.experiments.loop.build`
+robots into one `twin.robot.fleet.Fleet` and builds each one's stack with `twin.experiments.loop.build`
 (estimator, MPC, wheel PID, diagnosis, tolerance, avoidance per robot); `Team.step` runs one MPC period of
 every robot, their PID periods interleaved (`Experiment.phases`), so the physics steps once per PID period
 for all of them.
@@ -38,8 +38,9 @@ from typing import Any
 import numpy as np
 
 from twin.errors import ConfigError
-from twin.experiments.config import ExperimentConfig, load_config_world, load_toml, merge
+from twin.experiments.config import ExperimentConfig, load_toml, merge
 from twin.schema import set_dotted
+from twin.worlds import load_config_world
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "assets" / "scenarios"
 SCENARIOS = ("follow", "handover", "rendezvous")
@@ -314,8 +315,8 @@ class MarkerFollowReference(FollowReference):
     """`FollowReference` with the leader's poses from the follower's own camera (``leader_source =
     "marker"``): an observer of the follower's experiment that renders the follower's camera in the
     fleet's model every 1 / `twin.params.MARKERS` ``fix_rate`` s, finds the leader by the marker on its
-    back (`twin.follow.LeaderTracker`) and, the detection's latency later, puts the leader's pose (the
-    follower's own pose then composed with the relative fix) on the trail. ``fixes`` and ``frames``
+    back (`twin.estimation.follow.LeaderTracker`) and, the detection's latency later, puts the leader's pose
+    (the follower's own pose then composed with the relative fix) on the trail. ``fixes`` and ``frames``
     count what it saw."""
 
     reads = frozenset({"truth"})
@@ -326,10 +327,10 @@ class MarkerFollowReference(FollowReference):
 
         import mujoco
 
-        from twin.camera import CAMERA, HIDDEN, CameraRenderer, RenderError
-        from twin.fleet import BACK_MARKER_RAISE
-        from twin.follow import LeaderTracker
+        from twin.estimation.follow import LeaderTracker
         from twin.params import MARKERS
+        from twin.robot.camera import CAMERA, HIDDEN, CameraRenderer, RenderError
+        from twin.robot.fleet import BACK_MARKER_RAISE
 
         super().__init__(start, leader_start, duration, s, None)
         self.period, self.latency = 1.0 / MARKERS.fix_rate, MARKERS.latency
@@ -351,7 +352,7 @@ class MarkerFollowReference(FollowReference):
         self._relative: np.ndarray | None = None
 
     def on_sample(self, sample: Any) -> None:
-        from twin.follow import compose
+        from twin.estimation.follow import compose
 
         t = sample.t
         self._now = t
@@ -495,7 +496,7 @@ class Trace:
 
 @dataclass
 class Team:
-    """N experiments on the N robots of one `twin.fleet.Fleet`, stepped together."""
+    """N experiments on the N robots of one `twin.robot.fleet.Fleet`, stepped together."""
 
     config: TeamConfig
     fleet: Any
@@ -731,10 +732,10 @@ def _start(cfg: ExperimentConfig, world: Any) -> np.ndarray:
 def build_team(config: TeamConfig) -> Team:
     """The fleet and every robot's stack, ready to step (see the module docstring)."""
     from twin.control.pid import PIDGains, WheelPID
-    from twin.estimation import StateEstimator
+    from twin.estimation.injected import StateEstimator
     from twin.experiments.loop import build, make_controller, make_reference
-    from twin.fleet import Fleet, Member
-    from twin.plants import TwinRobot
+    from twin.robot.fleet import Fleet, Member
+    from twin.robot.plants import TwinRobot
 
     members = config.members
     first = members[0].config

@@ -307,7 +307,7 @@ class DiagnosisMonitor:
         lim, gain, taus = self._limit, self._k, self._taus
         r_model = [0.0, 0.0, 0.0]
         target = [min(max(sp[i], -lim), lim) for i in range(3)]
-        # the controller ramps the three set points together (`twin.sim.Twin`) into the motor's lag
+        # the controller ramps the three set points together (`twin.robot.sim.Twin`) into the motor's lag
         u0 = self._u
         u1, t_ramp = ramp_step(u0, target, self._ramp, self.dt)
         for i in range(3):

@@ -3,7 +3,7 @@
 At the first PID-period sample with ``t >= fault.t`` (samples come before that period's PID update, so
 the fault acts from that instant on), a wheel fault goes to the plant's ``set_fault`` (the physical
 twin: brake, unpowered motor, torque limit, roller geometry; the kinematic plant: locked and worn) and a
-sensor fault to `twin.plants.TwinRobot.set_sensor_fault`. Onsets are thus quantised to the PID period;
+sensor fault to `twin.robot.plants.TwinRobot.set_sensor_fault`. Onsets are thus quantised to the PID period;
 the injected time recorded is the instant it took effect.
 """
 
@@ -48,7 +48,7 @@ class FaultInjector:
     """Applies configured faults (``[[faults]]`` tables, `twin.experiments.config.FaultConfig`) on time.
 
     Args:
-        robot: A `twin.plants.TwinRobot` (a real robot cannot be given faults).
+        robot: A `twin.robot.plants.TwinRobot` (a real robot cannot be given faults).
         faults: The configured faults, any order.
         seed: Seed of the encoder-noise draws.
     """
@@ -57,7 +57,7 @@ class FaultInjector:
     """It reads nothing of the robot (it acts on time)."""
 
     def __init__(self, robot: Any, faults: Any, seed: int = 0) -> None:
-        from twin.plants import TwinRobot
+        from twin.robot.plants import TwinRobot
 
         if faults and not isinstance(robot, TwinRobot):
             raise ConfigError("faults can be injected only into a simulated robot (twin or kinematic plant)")

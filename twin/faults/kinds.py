@@ -7,7 +7,7 @@ Wheel faults (physics, `twin.types.WHEEL_FAULTS`, applied by the plant's ``set_f
     weak=F         motor torque limit × F, F in (0, 1)
     worn=F         rolling radius − F × radius, F in (0, 0.5)
 
-Sensor faults (applied by `twin.plants.TwinRobot` to what the wheel PID and the readings see):
+Sensor faults (applied by `twin.robot.plants.TwinRobot` to what the wheel PID and the readings see):
 
     encoder_stuck  wheel i's encoder angle freezes (no value)
     encoder_noise=S  wheel i's measured speed gets zero-mean Gaussian noise of σ = S [rad/s], S in (0, 50]

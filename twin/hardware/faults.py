@@ -4,7 +4,7 @@
 physics steps (with the twin's step lock held), so a change never races a MuJoCo step. Bodies
 (``wheel`` is 1, 2 or 3, as the robot numbers its motors):
 
-    {"kind": "locked", "wheel": w}                 the wheel brakes (`twin.sim.Twin.set_fault`)
+    {"kind": "locked", "wheel": w}                 the wheel brakes (`twin.robot.sim.Twin.set_fault`)
     {"kind": "free", "wheel": w}                   no motor torque, the wheel rolls
     {"kind": "weak", "wheel": w, "value": F}       torque limit × F, F in (0, 1)
     {"kind": "worn", "wheel": w, "value": F}       rolling radius − F × radius, F in (0, 0.5)
@@ -15,7 +15,7 @@ physics steps (with the twin's step lock held), so a change never races a MuJoCo
                                                    served robot as it started (its profile)
 
 Sensor faults (`twin.faults.kinds.SENSOR_KINDS`: encoder_stuck, encoder_noise, gyro_bias, ir_dead) go to
-the served drive's wheel PID and readings (`twin.plants.TwinRobot.set_sensor_fault`).
+the served drive's wheel PID and readings (`twin.robot.plants.TwinRobot.set_sensor_fault`).
 
 Every answer is the new state: ``{"kind", "wheel", "faults": [3 × {locked, free, weak, worn}], "wheels":
 [3 × {radius_scale, roller_friction, torque_limit, kv}]}``. A bad body is a `ConfigError` (the server

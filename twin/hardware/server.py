@@ -1,6 +1,6 @@
 """The twin on the network: a real HTTP server that serves the Robotino 4 REST API from a live twin.
 
-`TwinServer` runs a `twin.sim.Twin` in real time in a physics thread (one control period per step, paced
+`TwinServer` runs a `twin.robot.sim.Twin` in real time in a physics thread (one control period per step, paced
 by the wall clock) and answers every route of the robot's REST API (`ROUTES`; formats in
 `twin.hardware.routes`) so any client written for the robot (curl, MATLAB, ROS 2 REST nodes, our own
 `twin.hardware.client.RobotinoClient`) drives the twin unchanged.
@@ -30,7 +30,8 @@ What it does like the robot:
 - ``GET /data/odometry``: the twin's robot-style odometry (encoders, nominal r), ``rot`` wrapped to (-π, π],
   ``seq`` = physics step count. ``PUT|POST /data/odometry [x, y, rot]`` sets it (the API2 ``Odometry::set``).
 - ``/data/scan0``: 200 with an empty body, as a robot without a laser answers, unless a scan provider
-  is given. ``/cam0``: a JPEG of the served world from the robot's camera (`twin.camera`), 503 with a JSON
+  is given. ``/cam0``: a JPEG of the served world from the robot's camera (`twin.robot.camera`), 503 with a
+  JSON
   message saying what to install when no OpenGL backend works (``MUJOCO_GL=egl`` and Mesa's EGL), 500 with
   the cause when rendering fails for another reason.
 
@@ -59,14 +60,14 @@ from urllib.parse import unquote, urlsplit
 
 import numpy as np
 
-from twin import camera as _camera
 from twin import kinematics
 from twin.energy import electrical_power
 from twin.errors import ConfigError
 from twin.hardware import protocol, routes
 from twin.hardware.protocol import ProtocolError
 from twin.params import ROBOTINO4, RobotParams
-from twin.sim import Perturbation, Twin
+from twin.robot import camera as _camera
+from twin.robot.sim import Perturbation, Twin
 from twin.types import Pose2D
 
 MAX_BODY = 4096
@@ -106,7 +107,8 @@ MAX_FAULT_DURATION = 3600.0
 ALLOW = "DELETE, GET, POST, PUT"
 """What the robot's OPTIONS answer allows, on every route."""
 CAMERA_SIZE = _camera.SIZE
-"""``/cam0`` image width and height in [px] (`twin.camera.SIZE`; the pose and field of view are the robot's
+"""``/cam0`` image width and height in [px] (`twin.robot.camera.SIZE`; the pose and field of view are the
+robot's
 `RobotParams.camera_position`, ``camera_pitch_deg``, ``camera_fovy_deg``)."""
 
 
@@ -212,7 +214,8 @@ class RealTimeStats:
 
 
 class _DirectDrive:
-    """Fallback drive when `twin.plants.TwinRobot` is unavailable: wheel set points J twist / r, no PID."""
+    """Fallback drive when `twin.robot.plants.TwinRobot` is unavailable: wheel set points J twist / r, no
+    PID."""
 
     def __init__(self, twin: Twin) -> None:
         self.plant = twin
@@ -230,12 +233,12 @@ class _DirectDrive:
 
 
 def make_drive(twin: Twin) -> Any:
-    """What turns twists into wheel set points on the served twin: a `twin.plants.TwinRobot` (J + the
+    """What turns twists into wheel set points on the served twin: a `twin.robot.plants.TwinRobot` (J + the
     wheel-speed PID every control period, the same face the control stack drives in simulation), else J
     alone."""
     try:
         from twin.control.pid import WheelPID
-        from twin.plants import TwinRobot
+        from twin.robot.plants import TwinRobot
     except ImportError:
         return _DirectDrive(twin)
     # the wheel loops run every physics period, like a robot's fast embedded motor controller: a command
@@ -379,7 +382,8 @@ answer omnidrive commands 200 without applying them (so the watchdog stops the t
 
 
 class _Camera:
-    """``/cam0``: the robot's camera (`twin.camera.CameraRenderer`, `RobotParams.camera_position`) on a copy
+    """``/cam0``: the robot's camera (`twin.robot.camera.CameraRenderer`, `RobotParams.camera_position`) on a
+    copy
     of the served twin's model (its robot, floor and world), in its own thread (a GL context is bound to
     the thread that made it), posed from the state the physics thread last published."""
 
@@ -391,7 +395,7 @@ class _Camera:
         self._camera: Any = None
 
     def _render(self, view: tuple[np.ndarray, np.ndarray, np.ndarray]) -> bytes:
-        from twin.camera import CameraRenderer
+        from twin.robot.camera import CameraRenderer
 
         if self._camera is None:
             self._camera = CameraRenderer(self.model, CAMERA_SIZE)
@@ -412,11 +416,13 @@ class _Camera:
 
 
 class LaserProvider:
-    """``/data/scan0`` from the twin's laser (`twin.sensors.laser_scan`, the paper's URG-04LX) at its scan
-    rate (`twin.sensors.LaserSpec.scan_time`, 10 Hz): a new scan every scan time, the last one between."""
+    """``/data/scan0`` from the twin's laser (`twin.robot.sensors.laser_scan`, the paper's URG-04LX) at its
+    scan
+    rate (`twin.robot.sensors.LaserSpec.scan_time`, 10 Hz): a new scan every scan time, the last one
+    between."""
 
     def __init__(self, control_period: float) -> None:
-        from twin.sensors import URG04LX
+        from twin.robot.sensors import URG04LX
 
         self.every = max(1, round(URG04LX.scan_time / control_period))
         self.calls = 0
@@ -424,7 +430,7 @@ class LaserProvider:
         self.last: dict[str, Any] | None = None
 
     def __call__(self, twin: Twin) -> dict[str, Any] | None:
-        from twin.sensors import scan0_json
+        from twin.robot.sensors import scan0_json
 
         if self.calls % self.every == 0:
             self.last = scan0_json(twin.scan(), self.seq)
@@ -455,7 +461,7 @@ class TwinServer:
             (`twin.hardware.faults.wheel_fault_hook`: wheel faults and perturbations, as ``twin serve``).
         camera: Serve ``/cam0`` (False: 503, as without an OpenGL backend).
         max_connections: Connections served at once.
-        twin: Serve this robot instead of a twin of its own: a handle of a `twin.fleet.Fleet`, whose
+        twin: Serve this robot instead of a twin of its own: a handle of a `twin.robot.fleet.Fleet`, whose
             physics steps once every robot's server has stepped (`shared_world_servers`).
         step_lock: The lock around the twin's steps and queries (the fleet's servers share one).
         idle_timeout: Close a keep-alive connection idle for this long in [s].
@@ -499,7 +505,7 @@ class TwinServer:
         self.params = params
         if twin is None:
             twin = Twin(params, control_period=control_period, perturbation=perturbation, world=world)
-        else:  # one robot of a shared world (`twin.fleet.Fleet`): no camera copy of the whole fleet
+        else:  # one robot of a shared world (`twin.robot.fleet.Fleet`): no camera copy of the whole fleet
             camera = False
         self.twin = twin
         self.twin.reset(start_pose)
@@ -582,7 +588,7 @@ class TwinServer:
         interpreter for a few hundred ms, so made under a running physics thread it would make it late."""
         if self._camera is None:
             return "the camera is switched off (camera=False)"
-        from twin.camera import RenderError
+        from twin.robot.camera import RenderError
 
         try:
             self._camera.render(self._view).result(timeout)
@@ -1139,7 +1145,7 @@ class TwinServer:
         out: concurrent.futures.Future[Response] = concurrent.futures.Future()
 
         def done(f: concurrent.futures.Future[bytes]) -> None:
-            from twin.camera import RenderError
+            from twin.robot.camera import RenderError
 
             try:
                 out.set_result(Response(200, f.result(), "image/jpeg"))
@@ -1389,11 +1395,11 @@ def shared_world_servers(
     control_period: float = 0.01,
     **server_options: Any,
 ) -> list[TwinServer]:
-    """``n`` servers, one per robot of one `twin.fleet.Fleet` (robots ``robot0`` ..): each a whole robot
+    """``n`` servers, one per robot of one `twin.robot.fleet.Fleet` (robots ``robot0`` ..): each a whole robot
     API on its own port, all robots in one world and one physics (they see and bump into each other).
     Start poses default to 1 m apart along x from the origin, all facing +x. The physics steps when every
     server has stepped its robot, so a paused server holds the whole world."""
-    from twin.fleet import Fleet, Member
+    from twin.robot.fleet import Fleet, Member
 
     pert = perturbation or Perturbation()
     poses = start_poses or [(float(i), 0.0, 0.0) for i in range(n)]

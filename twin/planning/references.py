@@ -42,6 +42,9 @@ from twin.errors import ConfigError
 
 HEADINGS = ("path", "constant")
 REFERENCES = ("lemniscate", "circle", "line", "waypoints")
+"""The time-parameterised references (`reference`)."""
+PLAN = "plan"
+"""``reference.kind`` for the map planner's path to ``reference.goal`` (`twin.planning.planner`)."""
 
 MAX_PERIOD = 3600.0
 """Longest period of a periodic reference in [s]: one period is a run's default length, and a run lasts

@@ -10,14 +10,14 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from twin.estimation import PAPER_ERROR_BOUND
+from twin.estimation.injected import PAPER_ERROR_BOUND
 from twin.kinematics import wrap_angle
 
 FIG_ESTIMATION = "fig_estimation.png"
 
 
 def estimation_figure(estimator: Any, world: Any = None) -> Figure | None:
-    """The figure of a `twin.fusion.MarkerEstimator` after its run (None before any sample)."""
+    """The figure of a `twin.estimation.fusion.MarkerEstimator` after its run (None before any sample)."""
     if not estimator.track:
         return None
     tr = np.array(estimator.track)

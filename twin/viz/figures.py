@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +27,9 @@ from matplotlib.patches import Rectangle
 
 from twin.errors import ConfigError
 from twin.kinematics import wrap_angle
-from twin.runlog import RunLog
+from twin.planning.references import PLAN
+from twin.runlog import RunLog, mpc_instants
+from twin.worlds import load_config_world
 
 DPI = 100
 SIZE_IN = (9.0, 6.75)
@@ -73,20 +76,20 @@ def scene_of(run_dir: Path) -> Scene:
     left out (a figure never fails for want of its background)."""
     d = Path(run_dir)
     world = goal = box = ts = None
-    try:
-        from twin.experiments.config import PLAN, ExperimentConfig, load_config_world, load_toml
-
-        cfg = ExperimentConfig.from_dict(load_toml(d / "config.toml"))
-        world = load_config_world(cfg.world)
-        ts = float(cfg.controller.ts)
-        box = (tuple(cfg.controller.x_min), tuple(cfg.controller.x_max))
+    try:  # config.toml as twin writes it (every section complete), read as plain TOML
+        cfg = tomllib.loads((d / "config.toml").read_text(encoding="utf-8"))
+        ctrl, ref = cfg.get("controller", {}), cfg.get("reference", {})
+        world = load_config_world(cfg.get("world", {}))
+        ts = float(ctrl["ts"]) if "ts" in ctrl else None
+        if "x_min" in ctrl and "x_max" in ctrl:
+            box = (tuple(ctrl["x_min"])[:2], tuple(ctrl["x_max"])[:2])
         if world is not None:  # in a world the MPC's box is its bounds (twin.experiments.loop)
             box = ((world.bounds[0], world.bounds[1]), (world.bounds[2], world.bounds[3]))
-        if cfg.reference.kind == PLAN:
-            goal = cfg.reference.goal
+        if ref.get("kind") == PLAN:
+            goal = ref.get("goal")
             if goal is None and world is not None and world.goal is not None:
                 goal = (world.goal.x, world.goal.y, world.goal.theta)
-    except (ConfigError, OSError, ImportError):
+    except (ConfigError, OSError, ValueError, TypeError, KeyError, tomllib.TOMLDecodeError):
         pass
     try:
         summary = json.loads((d / "summary.json").read_text())
@@ -333,8 +336,6 @@ def errors_figure(log: RunLog, ts: float | None = None) -> Figure | None:
     t = np.asarray(log["t"], dtype=float)
     idx = None
     if ts is not None and len(t):
-        from twin.experiments.record import mpc_instants
-
         idx = np.flatnonzero(np.isin(np.round(t, 9), mpc_instants(float(t[-1]), ts)))
     fig, axes = _new(3, hspace=0.32, top=0.905)
     units = (("x", "m"), ("y", "m"), ("θ", "rad"))

@@ -423,7 +423,7 @@ class LiveObserver:
         exp = self.recorder.experiment
         if exp.injector is None and exp.diagnosis is None:
             return None
-        from twin.experiments.record import fault_report
+        from twin.faults.report import fault_report
 
         rep = fault_report(exp)
         out: dict[str, Any] = {"thresholds": rep["thresholds"]}
@@ -683,7 +683,7 @@ class _Sink:
         self.tails = {s.name: _Tail(Path(s.tail)) for s in setup.sources if s.tail}
         self.world = None
         if setup.world is not None:
-            from twin.experiments.config import load_config_world
+            from twin.worlds import load_config_world
 
             self.world = load_config_world(setup.world)
         from twin.runlog import RunLog

@@ -731,7 +731,7 @@ def _folder_world(run_dir: Path) -> object | None:
     """The world of a run folder's ``config.toml`` (None without one, or when it cannot be read)."""
     import tomllib
 
-    from twin.experiments.config import load_config_world
+    from twin.worlds import load_config_world
 
     path = run_dir / "config.toml"
     if not path.is_file():

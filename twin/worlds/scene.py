@@ -5,8 +5,9 @@ world geoms, each moving obstacle and each other robot as a mocap body carrying 
 are kinematic: :func:`update_world` sets their poses at time ``t`` (call it before each physics step);
 they push the robot as an infinitely heavy body would. The other robots are cylinders of the robot's
 size driven by their reference, not second physical Robotinos; one with a ``marker`` carries it on its
-back (`twin.markers.robot_marker_offset`). The world's markers are textured plates that only the camera
-sees (`twin.markers.add_marker_geoms`, geoms ``world_marker{id}``).
+back (`twin.estimation.markers.robot_marker_offset`). The world's markers are textured plates that only the
+camera
+sees (`twin.estimation.markers.add_marker_geoms`, geoms ``world_marker{id}``).
 
 All geoms collide with the robot (contype = conaffinity = 1, like the floor) and are visible to rays
 (``mj_ray`` skips fully transparent geoms). Names: ``world_wall{i}``, ``world_obstacle{i}``,
@@ -93,7 +94,7 @@ def add_world_to_spec(spec: mujoco.MjSpec, world: World) -> WorldNames:
         body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r.radius, 0.5 * r.height, 0.0],
                       rgba=list(ROBOT_RGBA), **collide)
         if r.marker is not None:
-            from twin.markers import plate_geom, plate_pose, robot_marker_offset
+            from twin.estimation.markers import plate_geom, plate_pose, robot_marker_offset
             from twin.params import MARKERS
 
             ox, oy, oz = robot_marker_offset(r.radius)
@@ -102,7 +103,7 @@ def add_world_to_spec(spec: mujoco.MjSpec, world: World) -> WorldNames:
                           **plate_geom(spec, r.marker, MARKERS.robot_marker_size))
         robots.append(name)
     if world.markers:
-        from twin.markers import add_marker_geoms
+        from twin.estimation.markers import add_marker_geoms
 
         add_marker_geoms(spec, world)
     return WorldNames(tuple(walls), tuple(obstacles), tuple(moving), tuple(robots))

@@ -3,7 +3,7 @@
 A :class:`World` is a frozen value: the room's ``bounds`` (the region the robot's *centre* may use, like the
 MPC's position box), the static ``walls`` and ``obstacles``, the ``moving`` obstacles that follow a path
 at a speed, other ``robots`` that follow their own reference, the fiducial ``markers`` on walls and posts
-(`twin.markers`), and the task's ``start`` and ``goal``.
+(`twin.estimation.markers`), and the task's ``start`` and ``goal``.
 Worlds load from TOML (``[world]`` table, see ``twin/assets/worlds/*.toml``) or a Python dict with
 :func:`world_from_dict`; :func:`load_world` also knows the built-ins ``lab``, ``box`` and ``clutter``.
 Bad input raises a one-line :class:`~twin.errors.ConfigError` naming the dotted key, e.g.
@@ -526,3 +526,19 @@ def free_space(world: World, inflate: float, extra: Sequence[BaseGeometry] = ())
     parts = [g.buffer(grow, quad_segs=QUAD_SEGS) for g in [*world.footprints(), *extra]]
     region = box(*world.bounds)
     return region.difference(shapely.union_all(parts)) if parts else region
+
+
+def load_config_world(table: Mapping[str, Any]) -> World | None:
+    """The `twin.worlds.World` a ``[world]`` table describes, or None for an empty one (ConfigError
+    naming the bad key otherwise)."""
+    if not table:
+        return None
+    if "load" in table:
+        extra = sorted(set(table) - {"load"})
+        if extra:
+            raise ConfigError(f"world: 'load' takes no other keys, got {', '.join(extra)}")
+        name = table["load"]
+        if not isinstance(name, str):
+            raise ConfigError(f"world.load must be a world name or TOML file, got {name!r}")
+        return load_world(name)
+    return world_from_dict({"world": dict(table)})

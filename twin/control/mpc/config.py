@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from twin.estimation import PAPER_ERROR_BOUND
+from twin.estimation.injected import PAPER_ERROR_BOUND
 from twin.schema import Section, param
 
 CONTROLLERS = ("lpv", "nominal", "robust", "nmpc")

@@ -16,7 +16,7 @@ import numpy as np
 from twin.types import Pose2D, Readings
 
 PLANTS = ("twin", "kinematic")
-"""Simulated plants: ``twin`` (MuJoCo physics, `twin.sim`) or ``kinematic`` (the paper's plant)."""
+"""Simulated plants: ``twin`` (MuJoCo physics, `twin.robot.sim`) or ``kinematic`` (the paper's plant)."""
 
 
 @runtime_checkable

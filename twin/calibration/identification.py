@@ -24,8 +24,8 @@ from twin._validate import choice, in_range, positive
 from twin.control.pid import PIDGains, WheelPID
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4, RobotParams
-from twin.plants import PLANTS, TwinRobot, make_plant
-from twin.sim import Perturbation
+from twin.robot.plants import PLANTS, TwinRobot, make_plant
+from twin.robot.sim import Perturbation
 
 LOOPS = ("pid", "motor")
 PAPER_K = 1.0

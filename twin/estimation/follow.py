@@ -1,7 +1,8 @@
 """Follow by marker: the leader's pose relative to the follower from the marker on its back.
 
-`LeaderTracker` sees the leader's marker (a world robot's ``marker``, `twin.markers.robot_marker_offset`)
-with the follower's camera and fits, as `twin.markers.MarkerLocalizer` does for the room's map, the
+`LeaderTracker` sees the leader's marker (a world robot's ``marker``,
+`twin.estimation.markers.robot_marker_offset`)
+with the follower's camera and fits, as `twin.estimation.markers.MarkerLocalizer` does for the room's map, the
 follower's planar pose in the *leader's* frame; inverted, that is the leader's pose (x ahead, y left,
 θ) in the follower's frame. `Follower` turns it into a twist: it keeps a point ``gap`` [m] behind the
 leader, with the leader's velocity (differenced in the follower's odometry frame, smoothed) fed forward
@@ -38,13 +39,13 @@ class LeaderTracker:
         marker_id: The id of the marker on the leader's back.
         leader_radius: The leader's body radius [m] (where its marker sits).
         params: The follower's robot parameters (its camera).
-        raise_by: Height of the leader's marker above `twin.markers.robot_marker_offset`'s [m].
+        raise_by: Height of the leader's marker above `twin.estimation.markers.robot_marker_offset`'s [m].
     """
 
     def __init__(self, marker_id: int, leader_radius: float = ROBOTINO4.body_radius,
                  params: RobotParams = ROBOTINO4, marker_params: MarkerParams = MARKERS,
                  raise_by: float = 0.0) -> None:  # fmt: skip
-        from twin.markers import CameraModel, MarkerLocalizer, robot_marker_offset
+        from twin.estimation.markers import CameraModel, MarkerLocalizer, robot_marker_offset
         from twin.worlds import Marker
 
         ox, oy, oz = robot_marker_offset(leader_radius, params)
@@ -107,11 +108,11 @@ def follow(
     robot: Any, plant: Any, tracker: LeaderTracker, follower: Follower, duration: float,
     period: float = 0.05, fix_rate: float = MARKERS.fix_rate,
 ) -> list[tuple[float, float]]:  # fmt: skip
-    """Drive ``robot`` (a `twin.plants.TwinRobot` on ``plant``) behind the world robot for ``duration``
+    """Drive ``robot`` (a `twin.robot.plants.TwinRobot` on ``plant``) behind the world robot for ``duration``
     [s]; returns (t, true distance between the two centres [m]) per period."""
     import copy
 
-    from twin.camera import CameraRenderer
+    from twin.robot.camera import CameraRenderer
 
     cam = CameraRenderer(copy.copy(plant.model), tracker.camera.size, plain=True)
     driver = plant._driver

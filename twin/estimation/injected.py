@@ -9,7 +9,8 @@ Sources:
     odometry  the robot-style dead reckoning (encoders, nominal r = 0.060 m): what a real Robotino
               would report, drift included (the twin's rollers roll on 0.0625 m, so it under-reads
               distance by about 4 %).
-    markers   odometry and the gyro fused with the camera's fiducial-marker fixes (`twin.fusion`); its
+    markers   odometry and the gyro fused with the camera's fiducial-marker fixes (`twin.estimation.fusion`);
+    its
               error comes out of the rendering, the detection and the filter, none is injected.
 
 Injected error: drawn afresh at every MPC iteration, independently per axis, from a seeded

@@ -9,7 +9,7 @@ arrays; the rest of the package asks it for poses, twists, wheel states and sens
 A `twin.worlds.World` (walls, boxes, cylinders, moving obstacles, other robots) goes into the scene with
 ``Twin(world=...)``: its static parts are geoms, what moves is a mocap body set to the world's time before
 every physics step; `Twin.world_contacts` and `Twin.contact_onsets` count the robot body touching it. The
-IR readings are the Sharp sensor model of `twin.sensors` (beam fans, response curve, noise; 0.41 m with
+IR readings are the Sharp sensor model of `twin.robot.sensors` (beam fans, response curve, noise; 0.41 m with
 nothing in range), and `Twin.scan` gives the optional laser scanner.
 """
 
@@ -34,11 +34,11 @@ from twin.params import ROBOTINO4, RobotParams, WheelParams
 from twin.types import WHEEL_FAULTS, MotorModel, Obstacle, Pose2D, SensorReadings, WheelFaults
 
 if TYPE_CHECKING:
-    from twin.sensors import LaserScan
+    from twin.robot.sensors import LaserScan
     from twin.worlds import World
     from twin.worlds.scene import WorldNames
 
-ASSETS = Path(__file__).parent / "assets"
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
 SCENE_XML = ASSETS / "scene.xml"
 ROBOT_XML = ASSETS / "robotino4.xml"
 
@@ -566,7 +566,7 @@ class Twin(WheelState):
             computes them in every physics step, as MuJoCo does by default.
         world: A `twin.worlds.World` in the scene (static geoms; moving obstacles and other robots as
             mocap bodies following their paths in simulated time).
-        sensor_seed: Seed of the IR and laser noise (`twin.sensors`); None reads them noise-free.
+        sensor_seed: Seed of the IR and laser noise (`twin.robot.sensors`); None reads them noise-free.
     """
 
     capabilities = frozenset(
@@ -620,7 +620,8 @@ class Twin(WheelState):
         sensor_seed: int | None = 0,
         fleet: object | None = None,
     ) -> Twin:
-        """A handle on the robot named ``prefix`` in a model that holds several (`twin.fleet.Fleet`): the
+        """A handle on the robot named ``prefix`` in a model that holds several (`twin.robot.fleet.Fleet`):
+        the
         same accessors as a twin of its own, on that robot's joints, actuators, sensors and sites. The
         fleet owns the physics; this handle's `step` stages its set points and the fleet steps them all."""
         self = cls.__new__(cls)
@@ -867,7 +868,8 @@ class Twin(WheelState):
         lim = self.wheel_speed_limit
         # np.clip's values, without numpy's per-call overhead
         self._target = np.array([min(max(c0, -lim), lim), min(max(c1, -lim), lim), min(max(c2, -lim), lim)])
-        if self.fleet is not None:  # the fleet steps every robot's physics together (`twin.fleet.Fleet.step`)
+        # the fleet steps every robot's physics together (`twin.robot.fleet.Fleet.step`)
+        if self.fleet is not None:
             self.fleet.stage(self)
             return
         q, a = self.data.qpos, self._qadr
@@ -1082,12 +1084,12 @@ class Twin(WheelState):
         return self._sensordata()[adr : adr + dim].copy()
 
     def distances(self) -> np.ndarray:
-        """The nine IR readings in [m] as the robot's API reports them (`twin.sensors.ir_distances`):
+        """The nine IR readings in [m] as the robot's API reports them (`twin.robot.sensors.ir_distances`):
         beam fans, the Sharp response and its noise; 0.04 m at the minimum, 0.41 m with nothing in range.
 
         One reading per instant: reading again before the next step returns the same values (the sensors
         sample once; every layer that looks at this instant sees the same noise draw)."""
-        from twin.sensors import IR, ir_distances, ir_nothing_seen
+        from twin.robot.sensors import IR, ir_distances, ir_nothing_seen
 
         if self._ir is None:
             if self._ir_blind:  # an empty floor: the same readings without casting rays (tested)
@@ -1100,8 +1102,9 @@ class Twin(WheelState):
         return self._ir.copy()
 
     def scan(self) -> LaserScan:
-        """One scan of the optional laser scanner (`twin.sensors.laser_scan`, the paper's URDF scanner)."""
-        from twin.sensors import laser_scan
+        """One scan of the optional laser scanner (`twin.robot.sensors.laser_scan`, the paper's URDF
+        scanner)."""
+        from twin.robot.sensors import laser_scan
 
         self._positions()
         return laser_scan(self.model, self.data, self._rng, body=self._n("base"))

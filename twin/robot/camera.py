@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.sim import CAMERA
+from twin.robot.sim import CAMERA
 
 GL_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri"
 """Debian/Ubuntu packages of Mesa's EGL: offscreen rendering on the CPU, no display needed."""
@@ -161,7 +161,7 @@ def selftest(size: tuple[int, int] = (64, 48)) -> dict[str, Any]:
     Returns ``ok`` (a frame came back and is not one flat colour), ``backend``, ``renderer`` (the GL
     renderer's name), ``seconds`` (context + first frame) and, on failure, ``error`` and ``setup``.
     """
-    from twin.sim import Twin
+    from twin.robot.sim import Twin
 
     out: dict[str, Any] = {"backend": gl_backend(), "size": list(size)}
     twin = Twin()

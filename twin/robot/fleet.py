@@ -2,13 +2,14 @@
 
 `Fleet` builds one model with N robots, each the MJCF robot built from its own `twin.params.RobotParams`
 and attached under its own name prefix (``MjSpec.attach(..., prefix="leader/")``), and one physics for all
-of them. Each robot is a `twin.sim.Twin` handle (`Twin.bound`) whose accessors read that robot's joints,
+of them. Each robot is a `twin.robot.sim.Twin` handle (`Twin.bound`) whose accessors read that robot's joints,
 actuators, sensors and sites by the prefixed names, as dm_control's named indexers do; the one-robot twin
 is the same class with the empty prefix and the model of its own (today's names, today's numbers).
 
 A handle's `Twin.step` stages its wheel set points; when every robot has staged, the fleet steps the
 physics for one control period (`Fleet.step`), so N robots driven side by side (each through its own
-wheel PID, `twin.plants.TwinRobot`) advance together. Robots collide with each other's chassis and bumper
+wheel PID, `twin.robot.plants.TwinRobot`) advance together. Robots collide with each other's chassis and
+bumper
 and see each other's real bodies (rollers and all) in their IR beams (the laser on the top plate,
 0.31 m up, looks over another Robotino's 0.29 m).
 """
@@ -28,7 +29,7 @@ import numpy as np
 from twin._validate import positive
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4, RobotParams
-from twin.sim import _STALE, ROBOT_XML, SCENE_XML, Twin, _add_floor_pairs, _apply_params, load_spec
+from twin.robot.sim import _STALE, ROBOT_XML, SCENE_XML, Twin, _add_floor_pairs, _apply_params, load_spec
 
 if TYPE_CHECKING:
     from twin.worlds import World
@@ -103,11 +104,11 @@ def load_fleet_spec(
         add_world_to_spec(spec, world)
     for m in members:
         if m.marker is not None:
-            from twin.markers import plate_geom, plate_pose, robot_marker_offset
+            from twin.estimation.markers import plate_geom, plate_pose, robot_marker_offset
             from twin.params import MARKERS
 
             ox, oy, oz = robot_marker_offset(m.params.body_radius, m.params)
-            base_z = float(np.max(m.params.wheel_radii))  # the base body's height (`twin.sim`)
+            base_z = float(np.max(m.params.wheel_radii))  # the base body's height (`twin.robot.sim`)
             pos, quat = plate_pose((ox, oy, oz + BACK_MARKER_RAISE - base_z), math.pi)
             spec.body(f"{m.name}/base").add_geom(
                 name=f"{m.name}/back_marker", pos=pos, quat=quat, density=0.0,  # no mass: same dynamics
@@ -133,7 +134,7 @@ class Fleet:
         sensor_seed: Seed of robot 0's IR and laser noise; robot i gets ``sensor_seed + i`` (None: no
             noise).
         floor_friction: The floor's sliding friction (None: the scene's).
-        lazy_sensors: Compute MuJoCo's sensors only when one is read (as `twin.sim.Twin`).
+        lazy_sensors: Compute MuJoCo's sensors only when one is read (as `twin.robot.sim.Twin`).
     """
 
     def __init__(

@@ -1,7 +1,8 @@
 """Plants the control stack can drive, and `TwinRobot`: a simulated plant + wheel PID behind the Robot face.
 
 Plants (the ``--plant`` switch):
-    twin       the physical MuJoCo twin (`twin.sim.Twin`): rollers, contacts, friction, motor torque limits.
+    twin       the physical MuJoCo twin (`twin.robot.sim.Twin`): rollers, contacts, friction, motor torque
+    limits.
     kinematic  the paper's MATLAB plant (§3.2): the kinematics of Eqs. 1-10 driven by the identified
                first-order motors K/(τs + 1), K = 1, τ = 0.05 s. The motors are integrated exactly for a
                set point held over each period; the pose by exact arcs over 2 ms sub-steps.
@@ -26,13 +27,13 @@ from twin.control.pid import PIDGains, WheelPID
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4, RobotParams
 from twin.robot import PLANTS
-from twin.sim import Odometry, Twin, WheelState, fault_with, quantise, wheel_index
+from twin.robot.sim import Odometry, Twin, WheelState, fault_with, quantise, wheel_index
 from twin.types import MotorModel, Pose2D, Readings, WheelFaults
 
 
 @runtime_checkable
 class WheelPlant(Protocol):
-    """A simulated robot at wheel level (implemented by `twin.sim.Twin` and `KinematicPlant`)."""
+    """A simulated robot at wheel level (implemented by `twin.robot.sim.Twin` and `KinematicPlant`)."""
 
     params: RobotParams
     control_period: float
@@ -216,7 +217,8 @@ class KinematicPlant(WheelState):
         return self.wheel_radius * np.array([self.wheel(i).radius_scale for i in range(3)])
 
     def set_fault(self, i: int, kind: str, value: float | None = None) -> None:
-        """Give wheel ``i`` (0..2) a fault from now on; same kinds and values as `twin.sim.Twin.set_fault`."""
+        """Give wheel ``i`` (0..2) a fault from now on; same kinds and values as
+        `twin.robot.sim.Twin.set_fault`."""
         i = wheel_index(i)
         if kind == "free":
             raise ConfigError(
@@ -237,7 +239,7 @@ def make_plant(
 ) -> WheelPlant:
     """The plant called ``name`` (one of `PLANTS`) stepping at ``control_period`` [s].
 
-    ``twin_options`` go to `twin.sim.Twin` (``obstacles``, ``scene``, ``perturbation``, ...); the
+    ``twin_options`` go to `twin.robot.sim.Twin` (``obstacles``, ``scene``, ``perturbation``, ...); the
     kinematic plant takes none.
     """
     choice("plant", name, PLANTS)

@@ -60,7 +60,7 @@ class Case:
     plant: str = "twin"
     noise: float = 1.0
     profile: str | None = None
-    """The robot's profile (`twin.calibration.profiles`: a name or a file), None: the nominal robot."""
+    """The robot's profile (`twin.experiments.profiles`: a name or a file), None: the nominal robot."""
 
     @property
     def label(self) -> str:
@@ -89,8 +89,8 @@ def case_config(case: Case) -> Any:
             f["value"] = case.value
         data["faults"] = [f]
     if case.profile is not None:
-        from twin.calibration.profiles import load_profile
         from twin.experiments.config import merge
+        from twin.experiments.profiles import load_profile
 
         data = merge(load_profile(case.profile), data)
     return ExperimentConfig.from_dict(data)

@@ -36,7 +36,8 @@ robot stands.
 
 Sensed points come from the robot's own readings: the nine IR sensors (readings below 0.35 m; the twin
 reads 0.41 m with nothing in range) and, with ``sensors = "laser"``/``"both"``, the laser scanner of a
-simulated plant (`twin.sim.Twin.scan`, every MPC step for the MPC and the replanner, not every PID period;
+simulated plant (`twin.robot.sim.Twin.scan`, every MPC step for the MPC and the replanner, not every PID
+period;
 the stop layer always uses the IR sensors, every PID period).
 World points use the pose the MPC was given (the estimate) for ``mpc``, and the robot's best pose
 (ground truth on the twin, else its odometry) for ``replan``.
@@ -60,8 +61,11 @@ from twin.avoidance import (
     to_local,
     to_world,
 )
-from twin.experiments.config import GOAL_WINDOW
 from twin.params import ROBOTINO4
+
+GOAL_WINDOW = 2.0
+"""Window [s] over which the true position is averaged to judge the goal (`goal_report`); also the
+settle a planned run ends with (`twin.experiments.loop.PLAN_SETTLE`)."""
 
 MAP_TOLERANCE = 0.1
 """Sensed points within this of a mapped footprint [m] are the map's (the MPC has those already)."""

@@ -135,7 +135,7 @@ def robot_marker_offset(radius: float, params: RobotParams = ROBOTINO4) -> tuple
 @dataclass(frozen=True)
 class CameraModel:
     """The robot's camera as a pinhole (`RobotParams.camera_position`, ``camera_pitch_deg``,
-    ``camera_fovy_deg``, ``camera_resolution``): what `twin.sim` builds into the MuJoCo model.
+    ``camera_fovy_deg``, ``camera_resolution``): what `twin.robot.sim` builds into the MuJoCo model.
 
     Attributes:
         size: Image width and height [px].

@@ -4,13 +4,14 @@
 odometry (the translation it counted, turned by the filter's heading) and the gyro's turn (trapezoid of
 the yaw rate), its covariance growing with the distance travelled and the angle turned
 (`MarkerParams.odometry_sigma`, ``heading_sigma``) and with time (``position_walk``, ``heading_walk``).
-A fix (`twin.markers.Fix`) updates it at the frame's time: the filter keeps its recent states and replays
+A fix (`twin.estimation.markers.Fix`) updates it at the frame's time: the filter keeps its recent states and
+replays
 the odometry since, so a fix that arrives `MarkerParams.latency` late corrects the present as a real
 pipeline's would. A fix whose Mahalanobis distance exceeds ``innovation_gate`` is rejected (five in a
 row are taken: the filter, not the camera, is then the one that is lost). With no marker in view it runs
 on odometry alone and its covariance grows; `MarkerEstimator.report` says how long the longest gap was.
 
-`MarkerEstimator` renders the robot's camera (`twin.camera.CameraRenderer`, plain) at
+`MarkerEstimator` renders the robot's camera (`twin.robot.camera.CameraRenderer`, plain) at
 `MarkerParams.fix_rate` from the simulated plant's state and hands the MPC the filter's pose.
 """
 
@@ -23,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.estimation import Estimate
+from twin.estimation.injected import Estimate
 from twin.kinematics import unwrap_near
 from twin.params import MARKERS, MarkerParams
 
@@ -109,7 +110,7 @@ class MarkerEstimator:
     """The ``markers`` estimation source: an observer of every sample that renders, detects and fuses.
 
     Args:
-        plant: The simulated robot (`twin.sim.Twin`) whose camera is rendered.
+        plant: The simulated robot (`twin.robot.sim.Twin`) whose camera is rendered.
         world: The world with the marker map (`twin.worlds.World`), or None (odometry alone).
         x0: Start pose (x, y, θ) [m, m, rad]; the filter starts there with a 1 cm, 1° σ.
         params: The pipeline's settings.
@@ -118,8 +119,8 @@ class MarkerEstimator:
     reads = frozenset({"odometry", "gyro"})
 
     def __init__(self, plant: Any, world: Any, x0: np.ndarray, params: MarkerParams = MARKERS) -> None:
-        from twin.camera import CameraRenderer
-        from twin.markers import CameraModel, MarkerLocalizer
+        from twin.estimation.markers import CameraModel, MarkerLocalizer
+        from twin.robot.camera import CameraRenderer
 
         self.plant = plant
         self.params = params
@@ -130,8 +131,8 @@ class MarkerEstimator:
             CameraRenderer(copy.copy(plant.model), self.camera.size, plain=True) if markers else None
         )
         if self.renderer is not None:  # a machine that cannot render says so before the run, in one line
-            from twin.camera import RenderError
             from twin.errors import ConfigError
+            from twin.robot.camera import RenderError
 
             try:
                 self.renderer.frame(plant.data.qpos)
