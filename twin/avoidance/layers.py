@@ -62,10 +62,7 @@ from twin.avoidance import (
     to_world,
 )
 from twin.params import ROBOTINO4
-
-GOAL_WINDOW = 2.0
-"""Window [s] over which the true position is averaged to judge the goal (`goal_report`); also the
-settle a planned run ends with (`twin.experiments.loop.PLAN_SETTLE`)."""
+from twin.planning.references import GOAL_WINDOW
 
 MAP_TOLERANCE = 0.1
 """Sensed points within this of a mapped footprint [m] are the map's (the MPC has those already)."""

@@ -33,7 +33,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from twin.avoidance.layers import GOAL_WINDOW
 from twin.errors import ConfigError
 from twin.estimation.injected import PAPER_ERROR_BOUND, StateEstimator
 from twin.experiments.config import (
@@ -42,6 +41,7 @@ from twin.experiments.config import (
     ExperimentConfig,
     is_paper_lemniscate,
 )
+from twin.planning.references import GOAL_WINDOW
 from twin.robot import Robot
 from twin.types import Readings
 from twin.worlds import load_config_world
@@ -422,12 +422,11 @@ def make_controller(cfg: ExperimentConfig, world: Any = None) -> Any:
     if not tolerant(cfg):
         return make_mpc(c.kind, mc)
     from twin.faults.tolerance import TolerantMPC, degraded_family
-    from twin.params import ROBOTINO4
 
     if not mc.wheel_speed_limit:
         mc = replace(mc, wheel_speed_limit=math.inf)
     inner = make_mpc(c.kind, mc, families=[degraded_family(c.horizon)])
-    return TolerantMPC(inner, c.ts, np.array(c.du_max), ROBOTINO4.rim_speed_limit)
+    return TolerantMPC(inner, c.ts, np.array(c.du_max), cfg.robot.params().rim_speed_limit)
 
 
 def tolerant(cfg: ExperimentConfig) -> bool:

@@ -45,6 +45,10 @@ REFERENCES = ("lemniscate", "circle", "line", "waypoints")
 """The time-parameterised references (`reference`)."""
 PLAN = "plan"
 """``reference.kind`` for the map planner's path to ``reference.goal`` (`twin.planning.planner`)."""
+GOAL_WINDOW = 2.0
+"""Window [s] over which the true position is averaged to judge a planned run's goal
+(`twin.avoidance.layers.goal_report`); also the settle a planned run ends with
+(`twin.experiments.loop.PLAN_SETTLE`)."""
 
 MAX_PERIOD = 3600.0
 """Longest period of a periodic reference in [s]: one period is a run's default length, and a run lasts
