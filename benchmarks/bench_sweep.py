@@ -32,7 +32,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from twin.experiments.config import ExperimentConfig  # noqa: E402
-from twin.experiments.sweep import Axis, Sweep, _context, deterministic, run_sweep  # noqa: E402
+from twin.experiments.engine import _context  # noqa: E402
+from twin.experiments.sweep import Axis, Sweep, deterministic, run_sweep  # noqa: E402
 
 REUSE = {True: "reused", False: "rebuilt"}
 """`run_sweep(reuse_models=...)`: workers copy a compiled model of an earlier run, or build every run's."""

@@ -1,7 +1,9 @@
-"""``twin faults``: the fault campaign (kind × wheel × onset × seed × reference, paper noise on) in parallel
-processes; a table, a confusion-matrix figure and ``campaign.json`` (`twin.experiments.campaign`); each run is
-journalled to ``runs.jsonl`` as it finishes, and Ctrl-C or SIGTERM scores and writes the runs finished
-(``interrupted`` in the summary, exit code 130 / 143).
+"""``twin faults``: the fault campaign (kind × wheel × onset × seed × reference, paper noise on) on the
+engine `twin sweep` runs on (`twin.experiments.engine`: ``--workers`` processes, or Dask with ``--dask`` /
+``--scheduler``); a table, a confusion-matrix figure and ``campaign.json`` (`twin.experiments.campaign`);
+each run is journalled to ``runs.jsonl`` as it finishes, a rerun into the same ``--out`` runs only the
+cases not in it, and Ctrl-C or SIGTERM scores and writes the runs finished (``interrupted`` in the
+summary, exit code 130 / 143).
 
 ``--calibrate`` runs only fault-free runs and prints each test statistic's largest value beside the
 threshold in use (`twin.faults.thresholds` documents how the defaults were set from it).
@@ -68,6 +70,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--free-runs", type=int, default=None, metavar="N", help="fault-free runs (default 80, 60 min)"
     )
     p.add_argument("--workers", type=int, default=None, metavar="N", help="processes (default: CPU count)")
+    p.add_argument("--dask", action="store_true", help="run on a local Dask cluster of --workers processes")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on the Dask scheduler at this address")
     p.add_argument("--calibrate", action="store_true", help="fault-free runs only: statistics vs thresholds")
     p.add_argument(
         "--profile",
@@ -169,13 +173,12 @@ def campaign_cases(args: argparse.Namespace) -> tuple[list[Any], list[str]]:
     return cases, refs
 
 
-def run(args: argparse.Namespace) -> Summary:
-    from twin.experiments.campaign import calibrate, confusion_figure, run_matrix, score
-    from twin.progress import progress
-
-    cases, refs = campaign_cases(args)
+def _check_engine(args: argparse.Namespace, cases: list[Any]) -> Any:
+    """The `twin.live_target` of ``--live`` (None without), once it and ``--dask``/``--scheduler`` fit."""
     from twin.live_target import parse_live
 
+    if args.dask and args.scheduler:
+        raise ConfigError("give --dask (a local cluster) or --scheduler ADDRESS, not both")
     target = parse_live(getattr(args, "live", None))
     if target is not None and len(cases) != 1:
         raise ConfigError(
@@ -183,76 +186,124 @@ def run(args: argparse.Namespace) -> Summary:
             "its fault-free run: --calibrate --free-runs 1 is one run; one fault run live: twin run --fault "
             "KIND:WHEEL@T --live)"
         )
-    out = output_dir("--out", args.out or timestamped_dir(Path("runs"), "faults-"), force=args.force)
-    live = None
-    if target is not None:
-        from twin.viz.live import LiveStream, announce, start_target
+    if target is not None and (args.dask or args.scheduler):
+        raise ConfigError("--live streams a run in this process: give it without --dask or --scheduler")
+    return target
 
-        endpoint = start_target(target)
-        live = LiveStream(endpoint)
-        announce(endpoint, "twin faults")
-    bar = progress(len(cases), "twin faults", unit="run")
-    results: list[dict[str, Any]] = []
-    journal = (out / JOURNAL_FILE).open("w", buffering=1)  # one line per finished run, as it finishes
 
-    def done(r: dict[str, Any]) -> None:
-        results.append(r)
-        journal.write(json.dumps(r, default=str) + "\n")
-        bar.update(1)
+def _start_live(target: Any) -> Any:
+    """A `twin.viz.live.LiveStream` to ``target`` (its viewer started and announced), or None."""
+    if target is None:
+        return None
+    from twin.viz.live import LiveStream, announce, start_target
 
-    stop: KeyboardInterrupt | None = None
+    endpoint = start_target(target)
+    announce(endpoint, "twin faults")
+    return LiveStream(endpoint)
+
+
+def _run_campaign(args: argparse.Namespace, cases: list[Any], out: Path, live: Any) -> tuple[Any, Any]:
+    """(the engine's `Outcome`, the live stream's statistics or None): every case not yet journalled in
+    ``out``; each run journalled as it finishes."""
+    from twin.experiments.campaign import run_matrix
+
     try:
-        results = run_matrix(cases, args.workers, on_done=done, live=live)
-    except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: score and write the runs that finished
-        if not results:
-            raise
-        stop = e
+        done = run_matrix(
+            cases, args.workers, live=live, journal=out / JOURNAL_FILE, dask=args.dask,
+            scheduler=args.scheduler, progress="twin faults",
+        )  # fmt: skip
     finally:
-        bar.close()
-        journal.close()
         live_stats = live.close() if live is not None else None
-    s = score(results)
-    s["interrupted"] = stop is not None
+    return done, live_stats
+
+
+def _calibration_lines(ff: dict[str, Any]) -> tuple[list[str], dict[str, Any]]:
+    """The ``--calibrate`` table: each statistic's fault-free peak beside its threshold."""
+    from twin.experiments.campaign import calibrate
+
+    cal = calibrate(ff["peaks"])
+    lines = ["  statistic   fault-free peak   threshold in use   margin   2 × peak"]
+    for k, v in cal.items():
+        lines.append(
+            f"  {k:<10}  {v['fault_free_peak']:<16.4g}  {v['current']:<17.4g}  {v['margin']:<7.2f}  "
+            f"{v['suggested']:.4g}"
+        )
+    lines.append(f"  false alarms: {ff['false_alarms']}")
+    return lines, {"calibration": cal}
+
+
+def _campaign_lines(s: dict[str, Any], out: Path) -> list[str]:
+    """The campaign table per kind, the false alarms, and the confusion figure (written to ``out``)."""
+    from twin.experiments.campaign import confusion_figure
+
+    ff = s["fault_free"]
+    lines = [
+        "  kind            runs  detected  isolated  delay p50 / max [s]   MSE after fault [m²]: "
+        "tolerance / none / fault-free"
+    ]
+    for kind, k in s["kinds"].items():
+        lines.append(
+            f"  {kind:<15} {k['runs']:>4}  {_fmt(k['detection_rate'], '.0%'):>8}  "
+            f"{_fmt(k['isolation_accuracy'], '.0%'):>8}  {_fmt(k['delay_p50_s'], '.2f'):>8} / "
+            f"{_fmt(k['delay_max_s'], '.2f'):<8}      {_fmt(k['mse_after_tolerance_m2'])} / "
+            f"{_fmt(k['mse_after_no_tolerance_m2'])} / {_fmt(k['mse_after_fault_free_m2'])}"
+        )
+    lines.append(
+        f"  false alarms: {ff['false_alarms']} in {ff['simulated_min']:.0f} simulated min of fault-free "
+        f"runs ({_fmt(ff['false_alarms_per_hour'], '.2f')} per hour)"
+    )
+    fig = out / "confusion.png"
+    confusion_figure(s["confusion"], fig)
+    lines.append(f"  confusion matrix: {fig}")
+    return lines
+
+
+def _head_lines(args: argparse.Namespace, s: dict[str, Any], refs: list[str], done: Any, total: int,
+                results: list[dict[str, Any]], out: Path) -> list[str]:  # fmt: skip
+    """The summary's first line, and what an interrupt, resumed runs or failed runs left."""
     ff = s["fault_free"]
     lines = [
         f"twin faults ({args.preset}): {s['runs']} runs ({ff['runs']} fault-free, "
         f"{ff['simulated_min']:.0f} simulated min), paper noise on, references {', '.join(refs)}"
         + (f", profile {args.profile}" if args.profile else ""),
     ]
-    if stop is not None:
+    if done.interrupted is not None:
         lines.append(
-            f"  INTERRUPTED ({signal_name(stop)}) after {len(results)} of {len(cases)} runs: "
+            f"  INTERRUPTED ({signal_name(done.interrupted)}) after {len(results)} of {total} runs: "
             "the figures are theirs"
         )
+    if done.skipped:
+        lines.append(f"  {done.skipped} run(s) found finished in {out / JOURNAL_FILE}, not run again")
+    errors = [r for r in results if r.get("error")]
+    if errors:
+        first = errors[0]
+        lines.append(f"  {len(errors)} run(s) failed, left out; first ({first['label']}): {first['error']}")
+    return lines
+
+
+def run(args: argparse.Namespace) -> Summary:
+    from twin.experiments.campaign import results as ordered_results
+    from twin.experiments.campaign import score
+
+    cases, refs = campaign_cases(args)
+    target = _check_engine(args, cases)
+    out = output_dir(
+        "--out", args.out or timestamped_dir(Path("runs"), "faults-"), force=args.force,
+        resume_marker=JOURNAL_FILE,
+    )  # fmt: skip
+    done, live_stats = _run_campaign(args, cases, out, _start_live(target))
+    results = ordered_results(done, cases)
+    if done.interrupted is not None and not results:
+        raise done.interrupted
+    s = score(results)
+    s["interrupted"] = done.interrupted is not None
+    lines = _head_lines(args, s, refs, done, len(cases), results, out)
     if args.calibrate:
-        cal = calibrate(ff["peaks"])
-        lines.append("  statistic   fault-free peak   threshold in use   margin   2 × peak")
-        for k, v in cal.items():
-            lines.append(
-                f"  {k:<10}  {v['fault_free_peak']:<16.4g}  {v['current']:<17.4g}  {v['margin']:<7.2f}  "
-                f"{v['suggested']:.4g}"
-            )
-        lines.append(f"  false alarms: {ff['false_alarms']}")
-        data = {"calibration": cal, **s}
+        more, data = _calibration_lines(s["fault_free"])
+        lines.extend(more)
+        data.update(s)
     else:
-        lines.append(
-            "  kind            runs  detected  isolated  delay p50 / max [s]   MSE after fault [m²]: "
-            "tolerance / none / fault-free"
-        )
-        for kind, k in s["kinds"].items():
-            lines.append(
-                f"  {kind:<15} {k['runs']:>4}  {_fmt(k['detection_rate'], '.0%'):>8}  "
-                f"{_fmt(k['isolation_accuracy'], '.0%'):>8}  {_fmt(k['delay_p50_s'], '.2f'):>8} / "
-                f"{_fmt(k['delay_max_s'], '.2f'):<8}      {_fmt(k['mse_after_tolerance_m2'])} / "
-                f"{_fmt(k['mse_after_no_tolerance_m2'])} / {_fmt(k['mse_after_fault_free_m2'])}"
-            )
-        lines.append(
-            f"  false alarms: {ff['false_alarms']} in {ff['simulated_min']:.0f} simulated min of fault-free "
-            f"runs ({_fmt(ff['false_alarms_per_hour'], '.2f')} per hour)"
-        )
-        fig = out / "confusion.png"
-        confusion_figure(s["confusion"], fig)
-        lines.append(f"  confusion matrix: {fig}")
+        lines.extend(_campaign_lines(s, out))
         data = dict(s)
     per_run = s["run_wall_s"] / max(1, s["runs"])
     lines.append(
@@ -269,7 +320,8 @@ def run(args: argparse.Namespace) -> Summary:
         data["live"] = asdict(live_stats)
     (out / "campaign.json").write_text(json.dumps({"summary": data, "runs": results}, indent=1, default=str))
     lines.append(f"  results: {out / 'campaign.json'} (each run as it finished: {out / JOURNAL_FILE})")
-    return Summary("\n".join(lines), data, exit_code=0 if stop is None else exit_code(stop))
+    code = 0 if done.interrupted is None else exit_code(done.interrupted)
+    return Summary("\n".join(lines), data, exit_code=code)
 
 
 JOURNAL_FILE = "runs.jsonl"

@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> Summary:
     sweep = build_sweep(args)
     workers = _int("workers", args.workers, 1, 1024)
     out = args.out if args.out is not None else _default_out()
-    from twin.experiments.sweep import default_workers
+    from twin.experiments.engine import default_workers
 
     workers = workers or default_workers()
     from twin.live_target import parse_live

@@ -17,16 +17,16 @@ returns plain data (`run_case`), so it crosses process boundaries. Scores (`scor
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
 import time
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from twin.experiments.engine import Outcome
 
 CAMPAIGN_KINDS = (
     ("locked", None),
@@ -200,48 +200,59 @@ def default_cases(
     return cases + base + extra
 
 
+def case_key(case: Case | dict[str, Any]) -> str:
+    """Stable 16-hex-digit hash of a case (its fields as sorted JSON): the campaign journal's run key."""
+    import hashlib
+    import json
+
+    data = asdict(case) if isinstance(case, Case) else case
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def row_key(row: dict[str, Any]) -> str:
+    """The `case_key` of a result of `run_case` (or `failed_case`)."""
+    return case_key(row["case"])
+
+
+def failed_case(case: Case, error: str, wall_time: float | None = None) -> dict[str, Any]:
+    """The result of a case that gave none (its run raised, its worker died): scored as an error."""
+    return {"case": asdict(case), "label": case.label, "error": error, "wall_s": wall_time or 0.0}
+
+
 def run_matrix(
     cases: list[Case], workers: int | None = None, on_done: Callable[[dict[str, Any]], None] | None = None,
-    live: Any = None,
-) -> list[dict[str, Any]]:
-    """Run every case in ``workers`` processes (default: the CPU count, at most the cases; 1 runs in
-    this process). ``on_done`` sees each result as it finishes, so an interrupt (Ctrl-C, SIGTERM) that
-    stops the campaign leaves the caller the finished runs; the workers are killed, not waited for.
-    ``live``: a `twin.viz.live.LiveStream` for a campaign of one case (run in this process)."""
-    workers = 1 if live is not None else min(workers or os.cpu_count() or 1, max(1, len(cases)))
-    results: list[dict[str, Any]] = []
-    if workers == 1:
-        for c in cases:
-            results.append(run_case(c, live))
-            if on_done:
-                on_done(results[-1])
-        return results
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
-    try:
-        futures = [pool.submit(run_case, c) for c in cases]
-        for fut in as_completed(futures):
-            results.append(fut.result())
-            if on_done:
-                on_done(results[-1])
-    except BaseException:
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in procs:  # a run in progress is lost either way: do not wait for it
-            with contextlib.suppress(Exception):
-                p.kill()
-        raise
-    pool.shutdown()
-    order = {c: i for i, c in enumerate(cases)}
-    results.sort(key=lambda r: order[Case(**r["case"])])
-    return results
+    live: Any = None, *, journal: Any = None, dask: bool = False, scheduler: str | None = None,
+    reuse_models: bool = True, progress: str | None = None,
+) -> Outcome:  # fmt: skip
+    """Run every case on the engine of `twin.experiments.engine`: ``workers`` processes (default: the
+    cores, at most the cases; 1 runs in this process), or Dask (``dask``: a local cluster; ``scheduler``:
+    at that address). ``on_done`` sees each result as it finishes; ``journal`` (a path): each result is
+    appended to it as it finishes and the cases already in it are not run again (errors are). An
+    interrupt (Ctrl-C, SIGTERM) ends the campaign with the finished runs kept (`Outcome.interrupted`);
+    the workers are killed, not waited for. ``reuse_models``: a worker's runs of the same robot share one
+    compiled model (the same results). ``live``: a `twin.viz.live.LiveStream` for a campaign of one case
+    (run in this process). `results` puts the outcome's results in the order of ``cases``."""
+    import functools
+    from pathlib import Path
+
+    from twin.experiments.engine import Batch, default_workers, run_journalled
+
+    workers = min(workers or default_workers(), max(1, len(cases)))
+    run = run_case if live is None else functools.partial(run_case, live=live)
+    batch = Batch(cases, run, case_key, failed_case, reuse_models)
+    opts = dict(progress=progress, on_row=on_done, workers=workers, dask=dask, scheduler=scheduler)
+    inline = live is not None or (workers == 1 and not dask and scheduler is None)
+    path = Path(journal) if journal is not None else None
+    return run_journalled(batch, path, row_key=row_key, redo=_is_error, inline=inline, **opts)
 
 
-def _worker_init() -> None:
-    """A campaign worker leaves Ctrl-C and SIGTERM to the parent (which kills it when it stops)."""
-    import signal
+def _is_error(result: dict[str, Any]) -> bool:
+    return bool(result.get("error"))
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+def results(outcome: Outcome, cases: list[Case]) -> list[dict[str, Any]]:
+    """The finished results of ``cases`` in their order (a case given twice: its result twice)."""
+    return outcome.ordered([case_key(c) for c in cases])
 
 
 # ------------------------------------------------------------------------------------------ scoring
@@ -251,111 +262,130 @@ def _mse_after(r: dict[str, Any], onset: float) -> float:
     return float(np.mean(e2[m])) if m.any() else math.nan
 
 
-def score(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Detection rate, isolation accuracy, delays, false alarms per hour, MSE after the fault (module
-    docstring), per kind, plus the confusion counts (injected kind → first detected kind or "none")."""
-    free = [r for r in results if r["case"]["kind"] is None]
-    faulty = [r for r in results if r["case"]["kind"] is not None]
-    baseline = {(r["case"]["reference"], r["case"]["seed"]): r for r in free}
+def _new_tally() -> dict[str, Any]:
+    return {
+        "runs": 0,
+        "detected": 0,
+        "isolated": 0,
+        "delays": [],
+        "mse_tol": [],
+        "mse_no_tol": [],
+        "mse_free": [],
+        "outside_tol": [],
+        "outside_no_tol": [],
+        "early": 0,
+        "stopped": 0,
+    }
+
+
+def _tally_fault_run(
+    r: dict[str, Any], pk: dict[str, Any], confusion: dict[str, dict[str, int]],
+    baseline: dict[tuple[str, int], dict[str, Any]],
+) -> int:  # fmt: skip
+    """Add one fault run to its kind's tally ``pk`` and the confusion counts; returns its detections on
+    other wheels than the faulty one (runs with tolerance)."""
+    c = r["case"]
+    inj = r["injected"][0] if r["injected"] else None
+    if inj is None:
+        return 0
+    t0 = inj["t"]
+    pk["early"] += sum(1 for d in r["detected"] if d["t"] < t0 - 1e-9)
+    mse = _mse_after(r, t0)
+    if not c["tolerance"]:
+        pk["mse_no_tol"].append(mse)
+        pk["outside_no_tol"].append(r["outside_box"])
+        return 0
+    pk["runs"] += 1
+    pk["stopped"] += r["stopped"] is not None
+    later = [d for d in r["detected"] if d["t"] >= t0 - 1e-9]
+    mine = [d for d in later if d["wheel"] == c["wheel"]]
+    first = mine[0] if mine else None
+    row = confusion.setdefault(c["kind"], {})
+    got = first["kind"] if first else "none"
+    row[got] = row.get(got, 0) + 1
+    if first is not None:
+        pk["detected"] += 1
+        pk["delays"].append(first["t"] - t0)
+        pk["isolated"] += first["kind"] == c["kind"]
+    pk["mse_tol"].append(mse)
+    pk["outside_tol"].append(r["outside_box"])
+    b = baseline.get((c["reference"], c["seed"]))
+    if b is not None:
+        pk["mse_free"].append(_mse_after(b, t0))
+    return sum(1 for d in later if d["wheel"] != c["wheel"] and c["wheel"] is not None)
+
+
+def _median(v: list[float]) -> float | None:
+    v = [x for x in v if math.isfinite(x)]
+    return float(np.median(v)) if v else None
+
+
+def _kind_figures(pk: dict[str, Any]) -> dict[str, Any]:
+    """One kind's line of the table from its tally."""
+    d = np.array(pk["delays"])
+    n = pk["runs"]
+    return {
+        "runs": n,
+        "detection_rate": pk["detected"] / n if n else None,
+        "isolation_accuracy": pk["isolated"] / n if n else None,
+        "delay_p50_s": float(np.median(d)) if d.size else None,
+        "delay_max_s": float(d.max()) if d.size else None,
+        "detections_before_onset": pk["early"],
+        "stopped_runs": pk["stopped"],
+        "mse_after_tolerance_m2": _median(pk["mse_tol"]),
+        "mse_after_no_tolerance_m2": _median(pk["mse_no_tol"]),
+        "mse_after_fault_free_m2": _median(pk["mse_free"]),
+        "outside_box_tolerance_m": max(pk["outside_tol"]) if pk["outside_tol"] else None,
+        "outside_box_no_tolerance_m": max(pk["outside_no_tol"]) if pk["outside_no_tol"] else None,
+    }
+
+
+def _fault_free_figures(free: list[dict[str, Any]]) -> dict[str, Any]:
+    """Fault-free runs, simulated minutes, false alarms (per hour) and the statistics' peaks."""
     free_hours = sum(r["t_end"] for r in free) / 3600.0
     false_alarms = sum(len(r["detected"]) for r in free)
+    return {
+        "runs": len(free),
+        "simulated_min": free_hours * 60.0,
+        "false_alarms": false_alarms,
+        "false_alarms_per_hour": false_alarms / free_hours if free_hours > 0 else None,
+        "peaks": {
+            **{
+                k: max((r["peaks"].get(k, 0.0) for r in free), default=0.0)
+                for k in ("speed", "worn", "bias", "noise")
+            },
+            "fit_ratio": min((r["peaks"].get("fit_ratio", 1.0) for r in free), default=1.0),
+        },
+    }
+
+
+def score(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Detection rate, isolation accuracy, delays, false alarms per hour, MSE after the fault (module
+    docstring), per kind, plus the confusion counts (injected kind → first detected kind or "none").
+    A case whose run gave no result (`failed_case`) is left out and counted in ``errors``."""
+    errors = [r for r in results if r.get("error")]
+    results = [r for r in results if not r.get("error")]
+    free = [r for r in results if r["case"]["kind"] is None]
+    baseline = {(r["case"]["reference"], r["case"]["seed"]): r for r in free}
     per_kind: dict[str, dict[str, Any]] = {}
     confusion: dict[str, dict[str, int]] = {}
     wrong_wheel = 0
-    for r in faulty:
-        c = r["case"]
-        kind = c["kind"]
-        pk = per_kind.setdefault(
-            kind,
-            {
-                "runs": 0,
-                "detected": 0,
-                "isolated": 0,
-                "delays": [],
-                "mse_tol": [],
-                "mse_no_tol": [],
-                "mse_free": [],
-                "outside_tol": [],
-                "outside_no_tol": [],
-                "early": 0,
-                "stopped": 0,
-            },
-        )
-        inj = r["injected"][0] if r["injected"] else None
-        if inj is None:
-            continue
-        t0 = inj["t"]
-        early = [d for d in r["detected"] if d["t"] < t0 - 1e-9]
-        pk["early"] += len(early)
-        mse = _mse_after(r, t0)
-        if c["tolerance"]:
-            pk["runs"] += 1
-            pk["stopped"] += r["stopped"] is not None
-            later = [d for d in r["detected"] if d["t"] >= t0 - 1e-9]
-            mine = [d for d in later if d["wheel"] == c["wheel"]]
-            first = mine[0] if mine else None
-            row = confusion.setdefault(kind, {})
-            got = first["kind"] if first else "none"
-            row[got] = row.get(got, 0) + 1
-            if first is not None:
-                pk["detected"] += 1
-                pk["delays"].append(first["t"] - t0)
-                pk["isolated"] += first["kind"] == kind
-            wrong_wheel += sum(1 for d in later if d["wheel"] != c["wheel"] and c["wheel"] is not None)
-            pk["mse_tol"].append(mse)
-            pk["outside_tol"].append(r["outside_box"])
-            b = baseline.get((c["reference"], c["seed"]))
-            if b is not None:
-                pk["mse_free"].append(_mse_after(b, t0))
-        else:
-            pk["mse_no_tol"].append(mse)
-            pk["outside_no_tol"].append(r["outside_box"])
-    table = {}
-    for kind, pk in per_kind.items():
-        d = np.array(pk["delays"])
-        n = pk["runs"]
-
-        def med(v: list[float]) -> float | None:
-            v = [x for x in v if math.isfinite(x)]
-            return float(np.median(v)) if v else None
-
-        table[kind] = {
-            "runs": n,
-            "detection_rate": pk["detected"] / n if n else None,
-            "isolation_accuracy": pk["isolated"] / n if n else None,
-            "delay_p50_s": float(np.median(d)) if d.size else None,
-            "delay_max_s": float(d.max()) if d.size else None,
-            "detections_before_onset": pk["early"],
-            "stopped_runs": pk["stopped"],
-            "mse_after_tolerance_m2": med(pk["mse_tol"]),
-            "mse_after_no_tolerance_m2": med(pk["mse_no_tol"]),
-            "mse_after_fault_free_m2": med(pk["mse_free"]),
-            "outside_box_tolerance_m": max(pk["outside_tol"]) if pk["outside_tol"] else None,
-            "outside_box_no_tolerance_m": max(pk["outside_no_tol"]) if pk["outside_no_tol"] else None,
-        }
+    for r in results:
+        if r["case"]["kind"] is not None:
+            pk = per_kind.setdefault(r["case"]["kind"], _new_tally())
+            wrong_wheel += _tally_fault_run(r, pk, confusion, baseline)
     diag = sum(r["diagnosis_s"] for r in results)
     samples = sum(r["samples"] for r in results)
     wall = sum(r["wall_s"] for r in results)
     return {
-        "kinds": table,
+        "kinds": {kind: _kind_figures(pk) for kind, pk in per_kind.items()},
         "confusion": confusion,
         "detections_on_other_wheels": wrong_wheel,
-        "fault_free": {
-            "runs": len(free),
-            "simulated_min": free_hours * 60.0,
-            "false_alarms": false_alarms,
-            "false_alarms_per_hour": false_alarms / free_hours if free_hours > 0 else None,
-            "peaks": {
-                **{
-                    k: max((r["peaks"].get(k, 0.0) for r in free), default=0.0)
-                    for k in ("speed", "worn", "bias", "noise")
-                },
-                "fit_ratio": min((r["peaks"].get("fit_ratio", 1.0) for r in free), default=1.0),
-            },
-        },
+        "fault_free": _fault_free_figures(free),
         "diagnosis_per_sample_us": 1e6 * diag / samples if samples else None,
         "diagnosis_share_of_loop": diag / wall if wall > 0 else None,
         "runs": len(results),
+        "errors": len(errors),
         "run_wall_s": wall,
     }
 

@@ -13,11 +13,12 @@ the robot), ``error`` (one line, None if it ran), and the non-deterministic ``wa
 [s], ``host``, ``worker_pid`` (`NON_DETERMINISTIC`; every other column is a function of the config and
 the seed).
 
-Engines (`run_sweep`): worker processes that import the stack once and run many experiments, each fed
-one task at a time over its own pipe (a killed worker's run is retried on a fresh worker, up to
-`MAX_ATTEMPTS` times, then recorded as failed); or a Dask cluster, local (`distributed.LocalCluster`,
-one single-threaded worker process per core, on 127.0.0.1) or at a scheduler's address (the workers need
-``twin`` importable). The rows are the same either way.
+Engines (`run_sweep`, on `twin.experiments.engine`, which `twin faults` runs on too): worker processes that
+import the stack once and run many experiments, each fed one task at a time over its own pipe (a killed
+worker's run is retried on a fresh worker, up to `twin.experiments.engine.MAX_ATTEMPTS` times, then
+recorded as failed); or a Dask cluster, local (`distributed.LocalCluster`, one single-threaded worker
+process per core, on 127.0.0.1) or at a scheduler's address (the workers need ``twin`` importable). The
+rows are the same either way.
 
 The sweep folder:
 
@@ -33,7 +34,6 @@ The sweep folder:
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import itertools
 import json
@@ -41,8 +41,7 @@ import math
 import os
 import socket
 import time
-from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -52,14 +51,15 @@ import numpy as np
 from twin._validate import output_dir, written_toml
 from twin.errors import ConfigError
 from twin.experiments.config import ExperimentConfig
+from twin.experiments.engine import Batch, OnRow, Outcome, default_workers, one_line, run_journalled
+from twin.experiments.engine import Journal as Journal  # the sweep's journal is the engine's
+from twin.experiments.engine import load_journal as load_journal
 
 JOURNAL_FILE = "rows.jsonl"
 SWEEP_FILE = "sweep.toml"
 AGGREGATE_FILE = "aggregate.json"
 RESULTS_FILES = {"parquet": "results.parquet", "csv": "results.csv"}
 FIGURE_FILES = ("fig_sweep_mse.png", "fig_sweep_box.png")
-MAX_ATTEMPTS = 3
-"""Times a run is started before a worker dying under it counts as the run's failure."""
 MAX_RUNS = 1_000_000
 """Most runs in one sweep."""
 MAX_SEED = 2**32 - 1
@@ -362,8 +362,7 @@ def _point_text(point: Mapping[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------------------------- one run
-def _task(spec: RunSpec, out: Path | None, keep_runs: bool, reuse_models: bool = True,
-          live: str | None = None) -> dict[str, Any]:  # fmt: skip
+def _task(spec: RunSpec, out: Path | None, keep_runs: bool, live: str | None = None) -> dict[str, Any]:
     run_dir = str(out / "runs" / spec.key) if keep_runs and out is not None else None
     return {
         "live": live,
@@ -373,8 +372,12 @@ def _task(spec: RunSpec, out: Path | None, keep_runs: bool, reuse_models: bool =
         "seed": spec.seed,
         "config": spec.config.to_dict(),
         "run_dir": run_dir,
-        "reuse_models": reuse_models,
     }
+
+
+def task_key(task: Mapping[str, Any]) -> str:
+    """A sweep task's run key (`run_key` of its config)."""
+    return task["key"]
 
 
 def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -430,22 +433,21 @@ def failed_row(task: Mapping[str, Any], error: str, wall_time: float | None = No
 
 
 def execute(task: Mapping[str, Any]) -> dict[str, Any]:
-    """Run one task (see `Sweep`/`_task`) and return its row; an exception in the run becomes its error."""
+    """Run one task (see `Sweep`/`_task`) and return its row; an exception in the run becomes its error.
+    The engine (`twin.experiments.engine`) runs it within `twin.robot.sim.reusing_models` unless asked
+    not to."""
     from twin.experiments.record import run_experiment
-    from twin.robot.sim import reusing_models
 
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         cfg = ExperimentConfig.from_dict(task["config"])
-        # a worker's runs of the same robot share one compiled model (`twin.robot.sim.reusing_models`)
         live = None
         if task.get("live"):  # a single run streamed to a viewer (`twin.viz.live`)
             from twin.viz.live import Endpoint, LiveStream, attach
 
             live = LiveStream(Endpoint(task["live"]))
         try:
-            with reusing_models() if task.get("reuse_models", True) else contextlib.nullcontext():
-                result = run_experiment(cfg, out=task.get("run_dir"), on_build=attach(live) if live else None)
+            result = run_experiment(cfg, out=task.get("run_dir"), on_build=attach(live) if live else None)
         finally:
             if live is not None:
                 from dataclasses import asdict
@@ -454,8 +456,7 @@ def execute(task: Mapping[str, Any]) -> dict[str, Any]:
         if live is not None:
             result.summary["live"] = stats
     except Exception as e:  # a failing run is recorded, never stops the sweep
-        msg = " ".join(f"{type(e).__name__}: {e}".split())
-        return failed_row(task, msg, time.perf_counter() - t0) | {"worker_pid": os.getpid()}
+        return failed_row(task, one_line(e), time.perf_counter() - t0) | {"worker_pid": os.getpid()}
     summary = {k: v for k, v in result.summary.items() if k not in _SKIPPED_SUMMARY}
     row = _base_row(task)
     row.update(flatten(summary))
@@ -477,248 +478,6 @@ def deterministic(row: Mapping[str, Any]) -> dict[str, Any]:
         for k, v in row.items()
         if k not in NON_DETERMINISTIC and not k.startswith(NON_DETERMINISTIC_PREFIXES)
     }
-
-
-# -------------------------------------------------------------------------------------- engines
-OnRow = Callable[[dict[str, Any]], None]
-
-
-def _worker_main(conn: Any) -> None:
-    """A worker process: import the stack once, then run the tasks sent over ``conn`` until None."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    import importlib
-
-    for name in WORKER_IMPORTS:  # already there when forked from the fork server
-        importlib.import_module(name)
-
-    while True:
-        try:
-            task = conn.recv()
-        except (EOFError, OSError):
-            return
-        if task is None:
-            return
-        conn.send(execute(task))
-
-
-class _Slot:
-    def __init__(self, ctx: Any) -> None:
-        self.conn, child = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=_worker_main, args=(child,), daemon=True)
-        self.proc.start()
-        child.close()
-        self.task: dict[str, Any] | None = None
-
-    def close(self, timeout: float = 2.0) -> None:
-        try:
-            self.conn.send(None)
-        except (OSError, ValueError):
-            pass
-        self.proc.join(timeout)
-        if self.proc.is_alive():
-            self.proc.kill()
-            self.proc.join(timeout)
-        self.conn.close()
-
-
-WORKER_IMPORTS = (
-    "twin.experiments.record",
-    "twin.robot.sim",
-    "twin.robot.plants",
-    "twin.control.mpc",
-    "twin.control.pid",
-    "twin.planning",
-)
-"""What a worker imports before its first run."""
-WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-"""One BLAS thread per worker (the workers are the parallelism; Dask's nanny sets the same)."""
-
-
-def _context() -> Any:
-    """Where workers come from: a fork server that has imported the stack once (Linux), so a new or
-    replacement worker starts in milliseconds; elsewhere a fresh interpreter per worker."""
-    import multiprocessing as mp
-
-    if "forkserver" not in mp.get_all_start_methods():
-        return mp.get_context("spawn")
-    from multiprocessing import forkserver
-
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(list(WORKER_IMPORTS))
-    saved = {k: os.environ.get(k) for k in WORKER_ENV}
-    os.environ.update(WORKER_ENV)  # read by the fork server's numpy at its import, then restored here
-    try:
-        forkserver.ensure_running()
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    return ctx
-
-
-def run_local(tasks: Sequence[dict[str, Any]], workers: int, on_row: OnRow) -> int:
-    """Run ``tasks`` on ``workers`` processes (each imports the stack once); returns the retries.
-
-    Each worker holds one task at a time. A worker that dies (killed, crashed) is replaced and its task
-    started again, at most `MAX_ATTEMPTS` times in all, then recorded as failed.
-    """
-    from multiprocessing.connection import wait
-
-    ctx = _context()
-    pending = deque(tasks)
-    attempts: dict[str, int] = {}
-    retries = 0
-    slots = [_Slot(ctx) for _ in range(min(workers, len(tasks)))]
-    try:
-        while pending or any(s.task is not None for s in slots):
-            for s in slots:
-                if s.task is None and pending:
-                    s.task = pending.popleft()
-                    attempts[s.task["key"]] = attempts.get(s.task["key"], 0) + 1
-                    s.conn.send(s.task)
-            busy = [s for s in slots if s.task is not None]
-            ready = set(wait([s.conn for s in busy] + [s.proc.sentinel for s in slots]))
-            alive = []
-            for s in slots:
-                row = None
-                if s.task is not None and (s.conn in ready or s.proc.sentinel in ready) and s.conn.poll():
-                    try:
-                        row = s.conn.recv()
-                    except (EOFError, OSError):
-                        row = None
-                if row is not None:
-                    s.task = None
-                    on_row(row)
-                if s.proc.sentinel in ready or not s.proc.is_alive():
-                    s.proc.join()
-                    code = s.proc.exitcode
-                    if s.task is not None:
-                        task, s.task = s.task, None
-                        if attempts[task["key"]] >= MAX_ATTEMPTS:
-                            on_row(
-                                failed_row(
-                                    task,
-                                    f"the worker running it died {MAX_ATTEMPTS} times "
-                                    f"(last exit code {code})",
-                                )
-                            )
-                        else:
-                            retries += 1
-                            pending.appendleft(task)
-                    s.conn.close()
-                    if pending:
-                        alive.append(_Slot(ctx))
-                else:
-                    alive.append(s)
-            slots = alive
-    finally:
-        for s in slots:
-            s.close()
-    return retries
-
-
-def run_dask(
-    tasks: Sequence[dict[str, Any]], on_row: OnRow, *, workers: int, scheduler: str | None = None
-) -> int:
-    """Run ``tasks`` on Dask: at ``scheduler`` (``tcp://HOST:PORT``) or a `distributed.LocalCluster` of
-    ``workers`` single-threaded processes on 127.0.0.1. Dask re-runs a lost worker's tasks itself; a task
-    it gives up on (``KilledWorker``) is recorded as failed. Returns 0 (Dask does not report retries)."""
-    import logging
-    import uuid
-
-    from distributed import Client, LocalCluster, as_completed
-
-    cluster = None
-    try:
-        if scheduler is None:
-            cluster = LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
-            client = Client(cluster)
-        else:
-            try:
-                client = Client(scheduler, timeout=10)
-            except (OSError, TimeoutError, ValueError) as e:
-                raise ConfigError(f"--scheduler {scheduler!r}: cannot connect ({e})") from None
-    except BaseException:
-        if cluster is not None:
-            cluster.close()
-        raise
-    token = uuid.uuid4().hex[:8]
-    futures = {}
-    try:
-        for t in tasks:
-            fut = client.submit(execute, t, key=f"twin-run-{t['key']}-{token}", pure=False)
-            futures[fut] = t
-        for fut in as_completed(futures):
-            try:
-                row = fut.result()
-            except Exception as e:  # KilledWorker, a lost scheduler, ...
-                row = failed_row(futures[fut], " ".join(f"dask: {type(e).__name__}: {e}".split()))
-            on_row(row)
-    finally:
-        try:
-            client.cancel(list(futures))
-        except Exception:
-            pass
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    return 0
-
-
-def default_workers() -> int:
-    """The cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-# -------------------------------------------------------------------------------------- records
-def load_journal(path: Path) -> dict[str, dict[str, Any]]:
-    """Rows by run key from a ``rows.jsonl`` (later lines win; unreadable lines, e.g. a partial last
-    line after a kill, are skipped)."""
-    rows: dict[str, dict[str, Any]] = {}
-    if not path.is_file():
-        return rows
-    with path.open(encoding="utf-8") as f:
-        for line in f:
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(row, dict) and isinstance(row.get("run"), str):
-                rows[row["run"]] = row
-    return rows
-
-
-class Journal:
-    """Appends rows to ``rows.jsonl``, one flushed line per finished run."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        needs_newline = path.is_file() and path.stat().st_size > 0 and not path.read_bytes().endswith(b"\n")
-        self.f = path.open("a", encoding="utf-8")
-        if needs_newline:  # a partial line from a killed sweep stays a line of its own
-            self.f.write("\n")
-
-    def write(self, row: Mapping[str, Any]) -> None:
-        self.f.write(json.dumps(row) + "\n")
-        self.f.flush()
-        os.fsync(self.f.fileno())
-
-    def close(self) -> None:
-        self.f.close()
 
 
 def _columns(rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -982,6 +741,47 @@ class SweepResult:
     interrupted: bool = False
 
 
+def _check_run_options(fmt: str, workers: int | None) -> int:
+    """``--format`` and ``--workers`` valid (one-line ConfigError otherwise); the workers to use."""
+    if fmt not in RESULTS_FILES:
+        raise ConfigError(f"--format must be one of {', '.join(RESULTS_FILES)}; got {fmt!r}")
+    workers = default_workers() if workers is None else workers
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 1024:
+        raise ConfigError(f"--workers must be an integer in [1, 1024], got {workers!r}")
+    return workers
+
+
+def _check_live(live: str | None, specs: Sequence[RunSpec]) -> None:
+    if live is not None and len(specs) != 1:
+        raise ConfigError(
+            f"--live streams a single run; this sweep has {len(specs)} runs (give each axis one value "
+            "and one seed, e.g. --seeds 0)"
+        )
+
+
+def _write_outputs(
+    sweep: Sweep, specs: Sequence[RunSpec], out: Path, done: Outcome, fmt: str, figures: bool,
+    metrics: Sequence[str],
+) -> SweepResult:  # fmt: skip
+    """The table, the aggregates and (unless interrupted) the figures of the finished runs in ``out``."""
+    rows = done.ordered(list(dict.fromkeys(s.key for s in specs)))
+    files = [SWEEP_FILE, JOURNAL_FILE]
+    if rows:
+        write_table(rows, out / RESULTS_FILES[fmt])
+        files.append(RESULTS_FILES[fmt])
+    agg = aggregate(rows, sweep.axes, metrics)
+    (out / AGGREGATE_FILE).write_text(json.dumps(_jsonable(agg), indent=2) + "\n")
+    files.append(AGGREGATE_FILE)
+    interrupted = done.interrupted is not None
+    if figures and not interrupted and rows:
+        files.extend(write_figures(rows, sweep.axes, out, metrics[0]))
+    failed = sum(1 for r in rows if r.get("failed"))
+    return SweepResult(
+        out, rows, len(specs), done.ran, done.skipped, failed, done.retried, done.wall, agg, files,
+        interrupted,
+    )  # fmt: skip
+
+
 def run_sweep(
     sweep: Sweep,
     out: str | Path,
@@ -1000,95 +800,33 @@ def run_sweep(
     force: bool = False,
     live: str | None = None,
 ) -> SweepResult:
-    """Run every run of ``sweep`` not yet in ``out`` (see the module docstring); Ctrl-C keeps what
-    finished, writes the table and re-raises. ``on_row`` sees each row as it is recorded. An existing
-    folder that is not a sweep folder (no journal) and holds files is refused unless ``force``.
-    ``reuse_models``: a worker copies the compiled model of an earlier run of the same robot instead of
-    building it again (identical rows; False builds every run's model, e.g. to measure the difference).
-    ``live``: a rerun gRPC URL the run streams to (`twin.viz.live`; only for a sweep of one run)."""
-    if fmt not in RESULTS_FILES:
-        raise ConfigError(f"--format must be one of {', '.join(RESULTS_FILES)}; got {fmt!r}")
-    workers = default_workers() if workers is None else workers
-    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 1024:
-        raise ConfigError(f"--workers must be an integer in [1, 1024], got {workers!r}")
+    """Run every run of ``sweep`` not yet in ``out`` (see the module docstring) on the engine of
+    `twin.experiments.engine`; Ctrl-C keeps what finished, writes the table and re-raises. ``on_row`` sees
+    each row as it is recorded. An existing folder that is not a sweep folder (no journal) and holds files
+    is refused unless ``force``. ``reuse_models``: a worker copies the compiled model of an earlier run of
+    the same robot instead of building it again (identical rows; False builds every run's model, e.g. to
+    measure the difference). ``live``: a rerun gRPC URL the run streams to (`twin.viz.live`; only for a
+    sweep of one run)."""
+    workers = _check_run_options(fmt, workers)
     out = output_dir("--out", out, force=force, resume_marker=JOURNAL_FILE)
     specs = sweep.runs()
+    _check_live(live, specs)
     (out / SWEEP_FILE).write_text(
         written_toml("# twin sweep plan: twin sweep --config FILE", sweep.to_toml())
     )
-    done = load_journal(out / JOURNAL_FILE)
-    plan_keys = {s.key for s in specs}
-    finished = {k: r for k, r in done.items() if k in plan_keys and not (retry_failed and r.get("error"))}
-    if live is not None and len(specs) != 1:
-        raise ConfigError(
-            f"--live streams a single run; this sweep has {len(specs)} runs (give each axis one value "
-            "and one seed, e.g. --seeds 0)"
-        )
-    todo = [_task(s, out, keep_runs, reuse_models, live) for s in specs if s.key not in finished]
-    skipped = len(specs) - len(todo)
-    index_of = {s.key: s.index for s in specs}
-    ran = 0
-    retried = 0
-    interrupted = False
-    t0 = time.perf_counter()
-    journal = Journal(out / JOURNAL_FILE)
-    bar = None
-    if show_progress and todo:
-        from twin.progress import progress
-
-        bar = progress(len(todo), "twin sweep", unit="run")
-
-    def record(row: dict[str, Any]) -> None:
-        nonlocal ran
-        key = row["run"]
-        if key in finished:  # a run reported twice (e.g. Dask re-ran a finished task): keep the first
-            return
-        row["index"] = index_of[key]
-        # the table is built from `finished`, the resume from the journal: a Ctrl-C between the two lines
-        # leaves the row in the table and out of the journal (rerun later), never the other way round
-        finished[key] = row
-        journal.write(row)
-        ran += 1
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix_str(f"{sum(1 for r in finished.values() if r.get('failed'))} failed")
-        if on_row is not None:
-            on_row(row)
-
-    try:
-        if todo:
-            if dask or scheduler is not None:
-                retried = run_dask(todo, record, workers=workers, scheduler=scheduler)
-            else:
-                retried = run_local(todo, workers, record)
-    except KeyboardInterrupt:
-        interrupted = True
-        raise
-    finally:
-        journal.close()
-        if bar is not None:
-            bar.close()
-        rows = sorted(finished.values(), key=lambda r: r["index"])
-        files = [SWEEP_FILE, JOURNAL_FILE]
-        if rows:
-            write_table(rows, out / RESULTS_FILES[fmt])
-            files.append(RESULTS_FILES[fmt])
-        agg = aggregate(rows, sweep.axes, metrics)
-        (out / AGGREGATE_FILE).write_text(json.dumps(_jsonable(agg), indent=2) + "\n")
-        files.append(AGGREGATE_FILE)
-        if figures and not interrupted and rows:
-            files.extend(write_figures(rows, sweep.axes, out, metrics[0]))
-        result = SweepResult(
-            out,
-            rows,
-            len(specs),
-            ran,
-            skipped,
-            sum(1 for r in rows if r.get("failed")),
-            retried,
-            time.perf_counter() - t0,
-            agg,
-            files,
-            interrupted,
-        )
+    tasks = [_task(s, out, keep_runs, live) for s in specs]
+    batch = Batch(tasks, execute, task_key, failed_row, reuse_models)
+    done = run_journalled(
+        batch,
+        out / JOURNAL_FILE,
+        redo=(lambda r: bool(r.get("error"))) if retry_failed else None,
+        progress="twin sweep" if show_progress else None,
+        on_row=on_row,
+        workers=workers,
+        dask=dask,
+        scheduler=scheduler,
+    )
+    result = _write_outputs(sweep, specs, out, done, fmt, figures, metrics)
+    if done.interrupted is not None:
+        raise done.interrupted
     return result
