@@ -424,3 +424,67 @@ def test_remote_monitor_takes_a_command_anywhere_in_its_round_trip():
         else:
             (d,) = aware.detections
             assert d.wheel == 1 and d.t - locked_at <= 0.5
+
+
+# ------------------------------------------------------------------------------------ the campaign engine
+TIMING = ("wall_s", "diagnosis_s")  # measured wall-clock figures of a campaign run
+
+
+def _same(rows):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
+
+
+def test_campaign_rows_are_the_same_here_on_workers_on_dask_and_with_models_rebuilt():
+    """The campaign runs on the sweep's engine (`twin.experiments.engine`): in this process, on 2 worker
+    processes and on a real `distributed.LocalCluster` of 2, with compiled models reused across a worker's
+    runs (three runs of one robot) and rebuilt for each, every figure of every run is the same."""
+    from dataclasses import asdict
+
+    from twin.experiments.campaign import results, run_matrix
+
+    cases = [
+        Case("locked", 1, None, 1.0, 0, "circle", True, 2.5),
+        Case(None, None, None, 0.0, 0, "circle", True, 2.5),
+        Case("free", 3, None, 1.0, 1, "circle", True, 2.5),
+    ]
+    here = results(run_matrix(cases, workers=1), cases)
+    rebuilt = results(run_matrix(cases, workers=1, reuse_models=False), cases)
+    procs = results(run_matrix(cases, workers=2), cases)
+    dask = results(run_matrix(cases, workers=2, dask=True), cases)
+    assert [r["case"] for r in here] == [asdict(c) for c in cases]
+    assert _same(here) == _same(rebuilt) == _same(procs) == _same(dask)
+    # the comparison has teeth: the cases differ in what was found and in the tracking error
+    found = [[(d["kind"], d["wheel"]) for d in r["detected"]] for r in here]
+    assert found == [[("locked", 1)], [], [("free", 3)]]
+    assert len({r["mpc_e2"][-1] for r in here}) == 3
+
+
+def test_a_failing_case_is_recorded_and_the_campaign_goes_on():
+    from twin.experiments.campaign import results, run_matrix
+
+    good = Case(None, None, None, 0.0, 0, "circle", True, 1.0)
+    bad = Case(None, None, None, 0.0, 0, "no_such_reference", True, 1.0)
+    for workers in (1, 2):  # in this process and on worker processes
+        done = run_matrix([bad, good], workers=workers)
+        assert done.interrupted is None
+        r_bad, r_good = results(done, [bad, good])
+        assert "no_such_reference" in r_bad["error"] and "\n" not in r_bad["error"]
+        assert "error" not in r_good and r_good["t_end"] == pytest.approx(1.0)
+        s = score([r_bad, r_good])
+        assert (s["runs"], s["errors"], s["fault_free"]["runs"]) == (1, 1, 1)
+
+
+def test_twin_faults_resumes_its_own_folder_running_only_the_missing_cases(tmp_path, capsys):
+    out = tmp_path / "f"
+    argv = ["faults", "--kinds", "locked", "--onsets", "1", "--seeds", "0", "--references", "circle"]
+    argv += ["--duration", "2", "--free-runs", "0", "--workers", "1", "--out", str(out), "--json"]
+    assert main([*argv, "--wheels", "1"]) == 0
+    first = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(first) == 3  # locked on wheel 1 with and without tolerance, and its fault-free run
+    capsys.readouterr()
+    assert main([*argv, "--wheels", "1,3"]) == 0  # no --force: the folder holds its journal
+    s = json.loads(capsys.readouterr().out)
+    again = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(again) == 5 and again[:3] == first  # the two wheel-3 runs added, nothing run twice
+    campaign = json.loads((out / "campaign.json").read_text())
+    assert len(campaign["runs"]) == s["runs"] == 5 and s["kinds"]["locked"]["runs"] == 2
