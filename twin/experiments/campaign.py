@@ -1,8 +1,10 @@
 """The fault campaign behind ``twin faults``: a matrix of closed-loop runs (kind × wheel × onset × seed ×
-reference, tolerance on and off), run in parallel processes, scored, tabulated and drawn.
+reference, tolerance on and off), run in parallel on the engine `twin sweep` runs on
+(`twin.experiments.engine`), scored, tabulated and drawn.
 
 Each case is one experiment on the physical twin with the paper's injected error (`case_config`); a run
-returns plain data (`run_case`), so it crosses process boundaries. Scores (`score`):
+returns plain data (`run_case`, the engine's task function; `failed_case` when it gives none), so it
+crosses process boundaries; `case_key` keys it in the journal. Scores (`score`):
 
 - *detected*: a detection of the injected wheel (or, for gyro_bias, of no wheel) at or after the onset;
   *isolated*: its first such detection has the right wheel and the right kind; *delay*: its confirmation
