@@ -400,3 +400,130 @@ def test_a_run_killed_outright_leaves_no_sink_process_behind(tmp_path):
         if alive:
             os.kill(pid, signal.SIGKILL)
     assert r.returncode == -9 and not alive
+
+
+# --------------------------------------------------------------------------------------------- team
+TEAM_S = 6.0
+"""Simulated seconds [s] of the team runs here (the follow figures start at 5 s)."""
+
+
+def _team_cfg():
+    from twin.experiments.team import load_team, scenario_path
+
+    return load_team(scenario_path("follow"), {"run.duration": TEAM_S})
+
+
+@pytest.fixture(scope="module")
+def team_plain(tmp_path_factory):
+    """The follow scenario without a live stream: each robot's time series and the team's summary."""
+    from twin.experiments.team import run_team
+    from twin.runlog import RunLog
+
+    out = tmp_path_factory.mktemp("team") / "plain"
+    _, summary = run_team(_team_cfg(), out, record=False)
+    logs = {n: RunLog.load(out / "robots" / n) for n in ("leader", "follower")}
+    return logs, summary
+
+
+def _same_team_numbers(plain, out: Path, summary: dict) -> None:
+    """Every column but the solver's wall time, bit for bit, and the team's figures, equal."""
+    from twin.runlog import RunLog
+
+    logs, s0 = plain
+    for name, log in logs.items():
+        other = RunLog.load(out / "robots" / name)
+        assert len(other) == len(log) == round(TEAM_S / 0.05) + 1, name
+        for c in log.columns:
+            if c != "solve_time":
+                assert np.array_equal(log[c], other[c], equal_nan=True), (name, c)
+    for key in ("min_centre_distance", "min_separation", "collisions", "follow"):
+        assert summary[key] == s0[key], key
+    assert [r["mse"] for r in summary["robots"]] == [r["mse"] for r in s0["robots"]]
+
+
+def _series_color(path: Path, entity: str) -> tuple[int, ...]:
+    """The RGBA of a plot entity's static series style (rerun packs it 0xRRGGBBAA)."""
+    from rerun.chunk import RrdReader
+
+    with warnings.catch_warnings():  # a sink ended by a signal writes no footer
+        warnings.simplefilter("ignore")
+        chunks = list(RrdReader(path).stream())
+    for c in chunks:
+        if c.entity_path == entity and c.is_static:
+            rb = c.to_record_batch()
+            if "SeriesLines:colors" in rb.schema.names:
+                v = rb.column("SeriesLines:colors").to_pylist()[0][0]
+                return tuple((v >> s) & 0xFF for s in (24, 16, 8, 0))
+    raise AssertionError(f"no series colour at {entity}")
+
+
+def test_a_team_run_streams_every_robot_in_its_colour_and_changes_no_number(tmp_path, team_plain):
+    from twin.runlog import RunLog
+    from twin.viz.team import robot_rgba
+
+    sink = Sink(tmp_path / "sink.rrd")
+    out = tmp_path / "live"
+    try:
+        args = ["run", "--scenario", "follow", "--set", f"run.duration={TEAM_S:g}", "--out", str(out),
+                "--live", sink.url, "--json"]  # fmt: skip
+        r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=300)
+    finally:
+        sink.close()
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    live = summary["live"]
+    n = round(TEAM_S / 0.05) + 1  # samples per robot
+    assert live["sink"] == "ok" and live["rows_dropped"] == 0 and live["rows_sent"] == 2 * n
+    assert json.loads((out / "summary.json").read_text())["live"] == live
+    _same_team_numbers(team_plain, out, summary)
+    streamed, recorded = _read(sink.path), _read(out / "run.rrd")
+    assert streamed.entities == recorded.entities  # both robots, the world once, the fault monitors
+    for i, name in enumerate(("leader", "follower")):
+        assert f"/world/{name}/robot" in streamed.entities
+        log = RunLog.load(out / "robots" / name)
+        for axis in ("x", "y", "theta"):  # each robot's streamed true pose is its recorded one, every sample
+            t, v = _scalars(sink.path, f"/plots/{name}/{axis}/truth")
+            assert np.allclose(t, log["t"], rtol=0, atol=1e-9), (name, axis)  # the timeline is in ns
+            assert np.array_equal(v, log[f"{axis}_true"]), (name, axis)
+        # its colour: the one of the team's recording and figures (twin.viz.team), streamed as recorded
+        color = _series_color(sink.path, f"/plots/{name}/x/truth")
+        assert color == _series_color(out / "run.rrd", f"/plots/{name}/x/truth") == robot_rgba(i)
+    assert robot_rgba(0) != robot_rgba(1)
+
+
+def test_a_team_run_whose_sink_dies_runs_on_unchanged(tmp_path, team_plain):
+    from twin.experiments.team import run_team
+    from twin.viz.live import LiveRun
+
+    sink = Sink(tmp_path / "sink.rrd")
+    live = LiveRun(parse_live(sink.url), "test")
+
+    class KillSink:  # kills the sink process 2 s into the run: its pipe breaks
+        reads = frozenset()
+
+        def on_sample(self, s):
+            if s.t >= 2.0 and not hasattr(self, "done"):
+                self.done = True
+                os.kill(live.stream._proc.pid, signal.SIGKILL)
+
+        def on_step(self, r):
+            pass
+
+        def on_finish(self, e):
+            pass
+
+    def on_build(team, recorders):
+        live.on_team_build(team, recorders)
+        team.experiments[0].add_observer(KillSink())
+
+    out = tmp_path / "live"
+    try:
+        _, summary = run_team(_team_cfg(), out, record=False, on_build=on_build)
+        stats = live.close(out / "summary.json")
+    finally:
+        sink.close()
+    _same_team_numbers(team_plain, out, summary)
+    n = round(TEAM_S / 0.05) + 1
+    assert stats.rows_dropped > 0 and stats.rows_sent + stats.rows_dropped == 2 * n
+    assert stats.rows_sent > 0 and stats.sink != "ok"
+    assert json.loads((out / "summary.json").read_text())["live"]["rows_dropped"] == stats.rows_dropped

@@ -122,7 +122,7 @@ def test_an_interrupted_team_run_keeps_what_it_wrote(tmp_path):
     out = tmp_path / "cut"
     cfg = team_config(_passing())
     with pytest.raises(KeyboardInterrupt):
-        run_team(cfg, out, on_build=lambda team: team.experiments[1].add_observer(_CtrlC(2.0)))
+        run_team(cfg, out, on_build=lambda team, _: team.experiments[1].add_observer(_CtrlC(2.0)))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True
     for m in cfg.members:

@@ -493,16 +493,26 @@ def _team_config(args: argparse.Namespace) -> Any:
 def _run_team(args: argparse.Namespace, cfg: Any) -> Summary:
     from twin.experiments.team import run_team, team_lines
 
-    if getattr(args, "live", None) is not None:
-        raise ConfigError("--live streams one-robot runs only; a team run writes run.rrd (twin view)")
     out = args.out if args.out is not None else _default_out()
     new_dirs = missing_dirs(out)
     out = output_dir("--out", out, force=args.force)
-    with _run_folder(out, new_dirs):
-        _, s = run_team(cfg, out, record=not args.no_record, spawn=args.spawn)
+    live = open_live(args, "twin run")
+    try:
+        with _run_folder(out, new_dirs):
+            _, s = run_team(cfg, out, record=not args.no_record, spawn=args.spawn,
+                            on_build=live.on_team_build if live else None)  # fmt: skip
+    finally:
+        if live is not None:
+            live.close(out / "summary.json")
     files = s.pop("outputs", [])
     note = s.pop("record_note", None)
-    lines = [*team_lines(s, cfg), f"  run folder: {out} (config.toml, summary.json, {', '.join(files)})"]
+    lines = team_lines(s, cfg)
+    if live is not None and live.stats is not None:
+        from twin.viz.live import summary_lines
+
+        lines.extend(summary_lines(live.stats))
+        s["live"] = live.stats_dict()
+    lines.append(f"  run folder: {out} (config.toml, summary.json, {', '.join(files)})")
     if note:
         lines.append(f"  {note}")
     data = dict(s, run_dir=str(out), summary_file=str(out / "summary.json"), outputs=files, record_note=note)

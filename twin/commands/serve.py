@@ -339,8 +339,11 @@ def _open_live(target: Any, servers: list[TwinServer], params: RobotParams, worl
     if world is not None:
         x_lo, y_lo, x_hi, y_hi = world.bounds
         floor = [(x_lo, y_lo), (x_hi, y_hi)]
-    setup = LiveSetup([_Source(n, list(ServedPoller.COLUMNS)) for n in names], params, world_table(world),
-                      floor, recording_id="serve")  # fmt: skip
+    from twin.viz.team import team_colors
+
+    colors = team_colors(names) if len(names) > 1 else {}  # one robot: the recording's colours per kind
+    sources = [_Source(n, list(ServedPoller.COLUMNS), color=colors.get(n)) for n in names]
+    setup = LiveSetup(sources, params, world_table(world), floor, recording_id="serve")
     stream = LiveStream(endpoint, setup)
     announce(endpoint, "twin serve")
     return stream, ServedPoller(stream, servers, names)

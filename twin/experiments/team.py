@@ -843,8 +843,10 @@ def run_team(
     """Build and run ``config``; with ``out``, write there ``config.toml``, ``summary.json``, each robot's
     run folder ``robots/<name>/`` (`twin.experiments.record.RunRecorder`: timeseries.csv, plans.npz, its
     config and summary) and, with ``record``, ``run.rrd`` and the figures (`twin.viz.team`); the summary's
-    ``outputs`` lists the files. ``on_build(team)`` runs before the first step. An interrupted run
-    (Ctrl-C) keeps what was written, its summary marked ``interrupted``, and KeyboardInterrupt propagates.
+    ``outputs`` lists the files. ``on_build(team, recorders)`` runs before the first step (the robots'
+    recorders in the team's order, none without ``out``; e.g. to add observers, such as a live stream). An
+    interrupted run (Ctrl-C) keeps what was written, its summary marked ``interrupted``, and
+    KeyboardInterrupt propagates.
     """
     import json
 
@@ -862,7 +864,7 @@ def run_team(
             for m, e in zip(config.members, team.experiments, strict=True)
         ]
     if on_build is not None:
-        on_build(team)
+        on_build(team, recorders)
     interrupted = False
     summary: dict[str, Any] = {}
     try:
@@ -872,7 +874,12 @@ def run_team(
         raise
     finally:
         pairs = zip(config.members, recorders, strict=False)  # no recorders without a folder
-        logs = {m.name: r.close(interrupted=interrupted).log for m, r in pairs}
+        logs = {}
+        for m, r in pairs:
+            res = r.close(interrupted=interrupted)
+            # the fault monitor's thresholds and events in run.rrd, as in a one-robot run's (and live)
+            res.log.meta.setdefault("faults", res.summary.get("faults"))
+            logs[m.name] = res.log
         try:
             summary = team.summary()
         except Exception:  # cut short before every robot's first sample: nothing to sum up

@@ -189,6 +189,8 @@ class _Source:
     columns: list[str]
     tail: str | None = None
     """A ``timeseries.csv`` the sink follows for this run instead of rows sent (the mirror's twin)."""
+    color: tuple[int, int, int, int] | None = None
+    """RGBA of the run's one colour (a team's robots, `twin.viz.team.robot_rgba`); None: a tint per run."""
 
 
 @dataclass
@@ -515,6 +517,25 @@ def experiment_setup(exp: Any, name: str = "") -> LiveSetup:
     )
 
 
+def team_setup(team: Any) -> LiveSetup:
+    """The `LiveSetup` of a `twin.experiments.team.Team` (before it runs): each robot's run under its name
+    in its colour, as the team's ``run.rrd`` has them (`twin.viz.team.team_colors`), the world once, the
+    floor over every robot's reference and start."""
+    from dataclasses import replace
+
+    from twin.viz.team import team_colors
+
+    colors = team_colors(team.names)
+    setups = [experiment_setup(e, n) for n, e in zip(team.names, team.experiments, strict=True)]
+    return LiveSetup(
+        [replace(s.sources[0], color=colors[n]) for n, s in zip(team.names, setups, strict=True)],
+        setups[0].params,
+        setups[0].world,
+        [p for s in setups for p in s.floor_xy],
+        recording_id="team",
+    )
+
+
 class LiveRun:
     """``--live`` for a command that runs one experiment: the target started at once (a bad one is a
     one-line error before anything runs), the stream opened by `on_build`, closed by `close`."""
@@ -548,6 +569,12 @@ class LiveRun:
         setup.difference = self.difference
         self.stream.begin(setup)
         exp.add_observer(LiveObserver(self.stream, recorder, self.name))
+
+    def on_team_build(self, team: Any, recorders: list[Any]) -> None:
+        """Open the stream for a team and watch every robot (`twin.experiments.team.run_team`'s hook)."""
+        self.stream.begin(team_setup(team))
+        for name, exp, recorder in zip(team.names, team.experiments, recorders, strict=True):
+            exp.add_observer(LiveObserver(self.stream, recorder, name))
 
     def close(self, summary: Path | None = None) -> LiveStats | None:
         """End the stream (at most `GRACE_S` of waiting) and add its stats to ``summary`` if it exists."""
@@ -673,6 +700,7 @@ class _Sink:
         self.once = _OnceStatic(self.rec)
         self.index = {s.name: i for i, s in enumerate(setup.sources)}
         self.columns = {s.name: s.columns for s in setup.sources}
+        self.colors = {s.name: s.color for s in setup.sources}
         self.paths: dict[str, np.ndarray] = {}
         self.recent: dict[str, np.ndarray] = {}
         """The last rows of each run (a mirror's difference needs both runs' recent rows)."""
@@ -707,7 +735,7 @@ class _Sink:
             log.plans = np.stack(plans)
         if faults:
             log.meta["faults"] = faults
-        lg = self.Logger(self.once, log, name, self.index[name], 0.0, self.setup.params)
+        lg = self.Logger(self.once, log, name, self.index[name], 0.0, self.setup.params, self.colors[name])
         if self.world is not None:
             R._log_world_map(self.once, self.world, lg.t)
         lg.log_world()
@@ -757,7 +785,7 @@ class _Sink:
     def send_paths(self) -> None:
         for name, data in self.paths.items():
             lg = self.R._RunLogger(self.rec, self._as_log(name, data), name, self.index[name], 0.0,
-                                   self.setup.params)  # fmt: skip
+                                   self.setup.params, self.colors[name])  # fmt: skip
             lg.log_paths()
 
     def _difference(self) -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,17 @@ SCENARIO_FIGURES = {
 def robot_color(i: int) -> str:
     """Robot i's colour (matplotlib name), the same in the figures and the recording."""
     return _RUN_COLORS[i % len(_RUN_COLORS)]
+
+
+def robot_rgba(i: int) -> tuple[int, int, int, int]:
+    """Robot i's colour as RGBA 0-255 (`robot_color`: the recording's and the live stream's)."""
+    r, g, b, a = (round(255 * c) for c in to_rgba(robot_color(i)))
+    return (r, g, b, a)
+
+
+def team_colors(names: Iterable[str]) -> dict[str, tuple[int, int, int, int]]:
+    """Each robot's RGBA by name, in the team's order."""
+    return {n: robot_rgba(i) for i, n in enumerate(names)}
 
 
 def _paths(log: RunLog) -> RunLog:
@@ -166,8 +177,7 @@ def write_team_outputs(
     """``run.rrd`` and the team's figures into ``run_dir``; ``{file name: path}``. A further Ctrl-C waits
     until the files are written; a figure that fails is reported on stderr and left out."""
     d = Path(run_dir)
-    names = list(logs)
-    colors = {n: tuple(round(255 * c) for c in to_rgba(robot_color(i))) for i, n in enumerate(names)}
+    colors = team_colors(logs)
     out: dict[str, Path] = {}
     with defer_sigint():
         out[RRD_NAME] = record_runs(d / RRD_NAME, dict(logs), world=world, colors=colors)
