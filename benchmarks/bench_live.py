@@ -11,7 +11,10 @@ the run, included). Ratios: median over repeats of
 live / none per repeat. Target: ≤ 1.1×. Latency: from a sample's row to the sink's flush into the gRPC
 stream, p50 / p99 over all rows of all repeats.
 
-    python benchmarks/bench_live.py [--duration S] [--repeats N] [--json]
+With ``--team SCENARIO`` the run is that team scenario (``run_team``, every robot streamed, as
+``twin run --scenario SCENARIO --live``); "loop" is then the team's stepping (``Team.wall``).
+
+    python benchmarks/bench_live.py [--duration S] [--repeats N] [--team follow|handover|rendezvous] [--json]
 """
 
 from __future__ import annotations
@@ -90,31 +93,58 @@ def _run(cfg: ExperimentConfig, out: Path, url: str | None) -> dict[str, float]:
     return row
 
 
+def _run_team(cfg: object, out: Path, url: str | None) -> dict[str, float]:
+    from twin.experiments.team import run_team
+    from twin.viz.live import LiveRun
+
+    live = LiveRun(parse_live(url), "bench_live") if url else None  # started before the run
+    w0, c0 = time.perf_counter(), time.process_time()
+    team, _ = run_team(cfg, out, record=False, on_build=live.on_team_build if live else None)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    row = {"wall": wall, "loop": team.wall, "cpu": cpu, "close": 0.0, "sink_cpu": 0.0}
+    if live is not None:
+        t0 = time.perf_counter()
+        sink_cpu = _child_cpu(live.stream._proc.pid)
+        st = live.close()
+        row.update(close=time.perf_counter() - t0, sink_cpu=sink_cpu, dropped=st.rows_dropped,
+                   sent=st.rows_sent, sink=st.sink)  # fmt: skip
+        row["latencies"] = (st.latency_p50_s, st.latency_p99_s, st.latency_n)
+    return row
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=None, help="simulated seconds (default: one lemniscate)")
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--team", default=None, metavar="SCENARIO", help="a team scenario instead of one robot")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     cfg = ExperimentConfig().with_overrides({"run.duration": args.duration})
+    run, what = _run, cfg
+    if args.team is not None:
+        from twin.experiments.team import load_team, scenario_path
+
+        run = _run_team
+        what = load_team(scenario_path(args.team), {"run.duration": args.duration} if args.duration else {})
     rows: dict[str, list[dict]] = {"none": [], "live": [], "stopped": []}
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         run_experiment(cfg.with_overrides({"run.duration": 2.0}), out=d / "warm")
         for i in range(args.repeats):
-            rows["none"].append(_run(cfg, d / f"none{i}", None))
+            rows["none"].append(run(what, d / f"none{i}", None))
             sink, url = _sink(d / f"sink{i}.rrd")
-            rows["live"].append(_run(cfg, d / f"live{i}", url))
+            rows["live"].append(run(what, d / f"live{i}", url))
             sink.terminate()
             sink.wait()
             sink, url = _sink(d / f"stopped{i}.rrd")
             os.kill(sink.pid, signal.SIGSTOP)
             try:
-                rows["stopped"].append(_run(cfg, d / f"stopped{i}", url))
+                rows["stopped"].append(run(what, d / f"stopped{i}", url))
             finally:
                 sink.kill()
                 sink.wait()
-    out: dict[str, object] = {"repeats": args.repeats, "duration": args.duration, "load": os.getloadavg()}
+    out: dict[str, object] = {"repeats": args.repeats, "duration": args.duration, "team": args.team,
+                              "load": os.getloadavg()}  # fmt: skip
     def ratio(k: str, what: str) -> float:
         return statistics.median(r[what] / n[what] for r, n in zip(rows[k], rows["none"], strict=True))
 
@@ -140,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     n = out["none"]
     sim = f"{cfg.run.duration:g} s" if cfg.run.duration else "one lemniscate (45 s)"
+    if args.team is not None:
+        sim = f"team {args.team}, " + (f"{args.duration:g} s" if args.duration else "its whole scenario")
     print(f"bench_live: {args.repeats} repeats, {sim} simulated, load {out['load'][0]:.2f}; "
           f"no stream: loop {n['loop_s']:.2f} s, run call {n['wall_s']:.2f} s")  # fmt: skip
     for k, label in (("live", "into a rerun --serve-grpc sink"), ("stopped", "into a SIGSTOPped sink")):

@@ -97,8 +97,11 @@ def test_scenario_figure_and_no_record_through_the_cli(tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     assert not (bare / "run.rrd").exists() or "run.rrd" not in data["outputs"]
     assert data["outputs"] == ["robots/tray/timeseries.csv", "robots/gripper/timeseries.csv"]
-    assert main(["run", "--scenario", "rendezvous", "--live", "web", "--out", str(tmp_path / "l")]) == 2
-    assert "--live streams one-robot runs only" in capsys.readouterr().err
+    # a team run streams live (tests/test_live.py); a bad target is a one-line error before it runs
+    assert main(["run", "--scenario", "rendezvous", "--live", "viewer", "--out", str(tmp_path / "l")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--live must be a rerun gRPC URL" in err[0] and "'viewer'" in err[0]
+    assert not (tmp_path / "l").exists()
 
 
 class _CtrlC:

@@ -496,9 +496,10 @@ def _run_team(args: argparse.Namespace, cfg: Any) -> Summary:
     out = args.out if args.out is not None else _default_out()
     new_dirs = missing_dirs(out)
     out = output_dir("--out", out, force=args.force)
-    live = open_live(args, "twin run")
+    live = None
     try:
-        with _run_folder(out, new_dirs):
+        with _run_folder(out, new_dirs):  # a bad --live leaves no empty run folder
+            live = open_live(args, "twin run")
             _, s = run_team(cfg, out, record=not args.no_record, spawn=args.spawn,
                             on_build=live.on_team_build if live else None)  # fmt: skip
     finally:
