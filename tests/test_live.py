@@ -498,11 +498,11 @@ def test_a_team_run_whose_sink_dies_runs_on_unchanged(tmp_path, team_plain):
     sink = Sink(tmp_path / "sink.rrd")
     live = LiveRun(parse_live(sink.url), "test")
 
-    class KillSink:  # kills the sink process 2 s into the run: its pipe breaks
+    class KillSink:  # kills the sink process 2 s into the run, once it has taken a batch: its pipe breaks
         reads = frozenset()
 
         def on_sample(self, s):
-            if s.t >= 2.0 and not hasattr(self, "done"):
+            if s.t >= 2.0 and live.stream.stats.rows_sent > 0 and not hasattr(self, "done"):
                 self.done = True
                 os.kill(live.stream._proc.pid, signal.SIGKILL)
 
@@ -524,6 +524,6 @@ def test_a_team_run_whose_sink_dies_runs_on_unchanged(tmp_path, team_plain):
         sink.close()
     _same_team_numbers(team_plain, out, summary)
     n = round(TEAM_S / 0.05) + 1
-    assert stats.rows_dropped > 0 and stats.rows_sent + stats.rows_dropped == 2 * n
-    assert stats.rows_sent > 0 and stats.sink != "ok"
+    assert stats.rows_dropped > 0 and stats.rows_sent + stats.rows_dropped == 2 * n, stats
+    assert stats.rows_sent > 0 and stats.sink == "the sink process ended early", stats
     assert json.loads((out / "summary.json").read_text())["live"]["rows_dropped"] == stats.rows_dropped

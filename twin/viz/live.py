@@ -325,7 +325,7 @@ class LiveStream:
                 self.stats.latency_p50_s = rep.get("p50")
                 self.stats.latency_p99_s = rep.get("p99")
                 self.stats.latency_n = int(rep.get("n", 0))
-            else:
+            elif self.stats.sink == "ok":  # a sink that died says so (its sender saw the pipe break)
                 self.stats.sink = f"the viewer stopped answering; the stream was cut after {grace:g} s"
             self._kill()
         while True:  # what was still queued never reached the sink
@@ -385,10 +385,12 @@ class LiveObserver:
 
     reads: frozenset[str] = frozenset()
 
-    def __init__(self, stream: LiveStream, recorder: Any, name: str = "") -> None:
+    def __init__(self, stream: LiveStream, recorder: Any, name: str = "", period: float = BATCH_S) -> None:
         self.stream = stream
         self.recorder = recorder
         self.name = name
+        self.period = period
+        """Wall seconds [s] per batch (`BATCH_S`; a team's robots share the sink: times their number)."""
         self._rows: list[np.ndarray] = []
         self._walls: list[float] = []
         self._plan_t: list[float] = []
@@ -403,7 +405,7 @@ class LiveObserver:
         if s.step is not None:
             self._plan_t.append(s.t)
             self._plans.append(np.asarray(s.step.predicted, dtype=float))
-        if now - self._last >= BATCH_S:
+        if now - self._last >= self.period:
             self.flush(now)
 
     def on_step(self, record: Any) -> None:
@@ -571,10 +573,13 @@ class LiveRun:
         exp.add_observer(LiveObserver(self.stream, recorder, self.name))
 
     def on_team_build(self, team: Any, recorders: list[Any]) -> None:
-        """Open the stream for a team and watch every robot (`twin.experiments.team.run_team`'s hook)."""
+        """Open the stream for a team and watch every robot (`twin.experiments.team.run_team`'s hook).
+        A batch costs the sink the same whatever its rows: each robot's batches come every `BATCH_S` × the
+        number of robots, so the sink's CPU stays a one-robot run's."""
         self.stream.begin(team_setup(team))
+        period = BATCH_S * len(team.names)
         for name, exp, recorder in zip(team.names, team.experiments, recorders, strict=True):
-            exp.add_observer(LiveObserver(self.stream, recorder, name))
+            exp.add_observer(LiveObserver(self.stream, recorder, name, period))
 
     def close(self, summary: Path | None = None) -> LiveStats | None:
         """End the stream (at most `GRACE_S` of waiting) and add its stats to ``summary`` if it exists."""
