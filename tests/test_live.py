@@ -527,3 +527,24 @@ def test_a_team_run_whose_sink_dies_runs_on_unchanged(tmp_path, team_plain):
     assert stats.rows_dropped > 0 and stats.rows_sent + stats.rows_dropped == 2 * n, stats
     assert stats.rows_sent > 0 and stats.sink == "the sink process ended early", stats
     assert json.loads((out / "summary.json").read_text())["live"]["rows_dropped"] == stats.rows_dropped
+
+
+def test_serve_shared_world_live_streams_each_robot_in_its_team_colour(tmp_path):
+    from twin.viz.team import robot_rgba
+
+    sink = Sink(tmp_path / "sink.rrd")
+    try:
+        args = ["serve", "--robots", "2", "--shared-world", "--port", "0", "--duration", "2", "--live",
+                sink.url, "--json"]  # fmt: skip
+        r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=300)
+    finally:
+        sink.close()
+    assert r.returncode == 0, r.stderr
+    live = json.loads(r.stdout)["live"]
+    assert live["sink"] == "ok" and live["rows_sent"] > 0 and live["rows_dropped"] == 0
+    streamed = _read(sink.path)
+    for i in (0, 1):
+        assert f"/world/robot{i}/robot" in streamed.entities
+        _, x = _scalars(sink.path, f"/plots/robot{i}/x/truth")
+        assert x == pytest.approx(float(i), abs=0.01)  # started 1 m apart along x, left alone
+        assert _series_color(sink.path, f"/plots/robot{i}/x/truth") == robot_rgba(i)
