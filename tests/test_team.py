@@ -127,6 +127,21 @@ def test_follow_without_noise_keeps_the_distance():
     assert lead["x"] == pytest.approx(2.64e-5, rel=0.02) and lead["y"] == pytest.approx(1.67e-5, rel=0.02)
 
 
+def test_follow_with_the_papers_error_keeps_off_the_leader():
+    # the paper's ±5 cm in every 10 Hz message: taken one by one, the messages' zigzag lengthened the trail
+    # ~2×, so "0.8 m along it" was 0.45 m behind the leader and the robots touched within 6 s (0.36 m RMS)
+    _, s = run_team(load_team(scenario_path("follow"), {"run.duration": 20.0}))
+    assert s["collisions"] == 0 and s["min_centre_distance"] >= 0.5, s["min_centre_distance"]
+    # each robot's own tracking under the paper's error is ~4 cm RMS (README Table 2: MSE ~8e-4 m² per axis)
+    assert s["follow"]["distance_error_rms"] <= 0.15, s["follow"]
+
+
+def test_a_follow_run_shorter_than_the_settle_has_no_figures_rather_than_a_crash(capsys):
+    assert main(["run", "--scenario", "follow", "--set", "run.duration=3", "--no-record", "--json"]) == 0
+    f = json.loads(capsys.readouterr().out)["follow"]
+    assert f["distance_error_rms"] is None and f["distance_error_max"] is None and f["from_t"] == 5.0
+
+
 def test_rendezvous_side_by_side_and_together(tmp_path, capsys):
     out = tmp_path / "r"
     assert main(["run", "--scenario", "rendezvous", "--noise", "off", "--out", str(out), "--json"]) == 0

@@ -242,6 +242,14 @@ class HoldReference:
         return np.tile(self.initial_pose, (len(np.atleast_1d(t)), 1))
 
 
+TRAIL_SPACING = 4.0
+"""Spacing of the follower's trail points, in units of the messages' position error bound [-] (0.2 m with
+the paper's ±5 cm; every message its own point without an error). Each point is the mean (pose and time)
+of the leader's messages since the last one: taken one by one, the paper's ±5 cm in every 10 Hz message
+adds about twice the path's own length to the trail at the lemniscate's 0.3 m/s, so 0.8 m "along the
+trail" came to 0.45 m behind the leader in truth, and the follower ran into it."""
+
+
 class FollowReference:
     """The point ``distance`` [m] behind the leader along the leader's own path (see `follow`).
 
@@ -265,6 +273,10 @@ class FollowReference:
         self._s = [0.0, float(np.hypot(*(self._pts[1][:2] - self._pts[0][:2])))]
         self._t_last = 0.0
         self._speed = 0.0
+        self._group: list[tuple[float, np.ndarray]] = []
+        bound = getattr(noise, "bound", None)
+        self.spacing = TRAIL_SPACING * float(max(bound[:2])) if bound is not None else 0.0
+        """Trail point spacing [m] (`TRAIL_SPACING`)."""
         self._next_send = 0.0
         self._now = 0.0
 
@@ -286,12 +298,21 @@ class FollowReference:
         pass
 
     def _arrive(self, t: float, pose: np.ndarray) -> None:
-        step = float(np.hypot(*(pose[:2] - self._pts[-1][:2])))
-        if t > self._t_last:
-            self._speed = step / (t - self._t_last) if self._t_last > 0 else 0.0
-        self._pts.append(pose)
-        self._s.append(self._s[-1] + step)
-        self._t_last = t
+        """A message on the trail: averaged with the others since the last trail point until their mean
+        is `spacing` from it, then the mean (at their mean time) is the next point."""
+        self._group.append((t, np.asarray(pose, dtype=float)))
+        times = np.array([g[0] for g in self._group])
+        poses = np.array([g[1] for g in self._group])
+        poses[:, 2] = np.unwrap(np.concatenate(([self._pts[-1][2]], poses[:, 2])))[1:]
+        tm, pm = float(times.mean()), poses.mean(axis=0)
+        step = float(np.hypot(*(pm[:2] - self._pts[-1][:2])))
+        if tm > self._t_last and (len(self._group) >= 3 or step >= self.spacing):
+            self._speed = step / (tm - self._t_last) if self._t_last > 0 else 0.0  # 0 once the leader stops
+        if step >= self.spacing:
+            self._pts.append(pm)
+            self._s.append(self._s[-1] + step)
+            self._t_last = tm
+            self._group = []
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -684,8 +705,9 @@ class Team:
         target = np.maximum(s[1:] - d, 0.0)
         ideal = np.column_stack([np.interp(target, s, trail[:, 0]), np.interp(target, s, trail[:, 1])])
         e = np.hypot(*(pf[:, :2] - ideal).T)[t >= FOLLOW_SETTLE]
-        out = {"distance_error_rms": float(np.sqrt(np.mean(e**2))), "distance_error_max": float(e.max()),
-               "from_t": FOLLOW_SETTLE}  # fmt: skip
+        # a run that ends before FOLLOW_SETTLE has no figures (None), not a NaN
+        out = {"distance_error_rms": float(np.sqrt(np.mean(e**2))) if e.size else None,
+               "distance_error_max": float(e.max()) if e.size else None, "from_t": FOLLOW_SETTLE}  # fmt: skip
         if isinstance(self.follow, MarkerFollowReference):
             out.update(fixes=self.follow.fixes, frames=self.follow.frames)
         return out
@@ -927,9 +949,14 @@ def team_lines(summary: Mapping[str, Any], config: TeamConfig) -> list[str]:
     )
     if "follow" in s:
         f = s["follow"]
-        lines.append(
-            f"  follow: distance error RMS {f['distance_error_rms'] * 100:.2f} cm, "
+        figures = (
+            f"distance error RMS {f['distance_error_rms'] * 100:.2f} cm, "
             f"max {f['distance_error_max'] * 100:.2f} cm after the first {FOLLOW_SETTLE:g} s"
+            if f["distance_error_rms"] is not None
+            else f"no distance error figures (they start at {FOLLOW_SETTLE:g} s, after the run's end)"
+        )
+        lines.append(
+            f"  follow: {figures}"
             + (f"; {f['fixes']} marker fixes of {f['frames']} frames" if "fixes" in f else "")
         )
     if "rendezvous" in s:

@@ -79,7 +79,7 @@ def follow_figure(logs: Mapping[str, RunLog], roles: Mapping[str, str], summary:
     f = summary.get("follow") or {}
     _mark(ax, f.get("from_t"), "figures from", "0.5", ":")
     what = "follow: distance between the robots"
-    if f:
+    if f.get("distance_error_rms") is not None:
         what += f" (path error RMS {f['distance_error_rms'] * 100:.2f} cm)"
     ax.set_xlabel("t [s]")
     ax.set_ylabel("distance [m]")
