@@ -3,6 +3,7 @@ one
 physics, robots that see and hit each other, and the packaged follow and rendezvous scenarios."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -224,6 +225,16 @@ def test_follow_by_marker_keeps_the_distance_from_the_followers_camera_alone():
     assert s["collisions"] == 0
     assert s["follow"]["fixes"] > 0.9 * s["follow"]["frames"] > 0
     assert s["follow"]["distance_error_rms"] <= 0.05
+
+
+@pytest.mark.parametrize(
+    ("names", "said"),
+    [(["a", "../x"], "robots[1].name must be 1-32 letters"), (["a", ""], "robots[1].name must"),
+     (["a b", "c"], "robots[0].name must"), (["a", "a"], "robots[1].name 'a' is taken")],
+)
+def test_robot_names_are_folder_entity_and_prefix_safe(names, said):
+    with pytest.raises(ConfigError, match=re.escape(said)):
+        team_config({"robots": [{"name": n} for n in names]})
 
 
 def test_leader_source_is_validated_in_one_line():

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -101,6 +102,10 @@ class ScenarioConfig:
         return out
 
 
+ROBOT_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,31}")
+"""A team robot's name: its run folder ``robots/<name>/``, its rerun entity and its MuJoCo name prefix."""
+
+
 @dataclass(frozen=True)
 class TeamMember:
     """One robot of a team: its name, role and whole experiment configuration."""
@@ -158,6 +163,13 @@ def team_config(data: Mapping[str, Any], overrides: Mapping[str, Any] | None = N
     for i, r in enumerate(robots):
         if not isinstance(r, Mapping) or not isinstance(r.get("name"), str):
             raise ConfigError(f"robots[{i}] must be a table with a name")
+        if not ROBOT_NAME.fullmatch(r["name"]):
+            raise ConfigError(
+                f"robots[{i}].name must be 1-32 letters, digits, '_' or '-' starting with a letter "
+                f"(a folder, a rerun entity and a MuJoCo prefix), got {r['name']!r}"
+            )
+        if any(m.name == r["name"] for m in members):
+            raise ConfigError(f"robots[{i}].name {r['name']!r} is taken by another robot")
         own = {k: v for k, v in r.items() if k not in ("name", "role")}
         merged = merge(data, own)
         if "seed" not in own.get("run", {}):
