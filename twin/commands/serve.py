@@ -29,11 +29,12 @@ from typing import Any
 from twin._validate import in_range
 from twin.cli import Summary
 from twin.errors import ConfigError
+from twin.hardware.protocol import MAX_SERVE_TIME
 from twin.hardware.server import ROUTES, TIME_FACTOR_RANGE, TWIN_ROUTES, RealTimeStats, TwinServer
 from twin.params import ROBOTINO4, RobotParams
 from twin.robot.sim import Perturbation
 
-MAX_DURATION = 7 * 24 * 3600.0
+MAX_DURATION = MAX_SERVE_TIME
 """Longest ``--duration`` in [s] (a week; without it the twin serves until stopped)."""
 MAX_ROBOTS = 16
 """Most twins one command serves."""

@@ -32,6 +32,7 @@ from typing import Any
 
 from twin.errors import ConfigError
 from twin.faults.kinds import SENSOR_KINDS, VALUE_RANGES, WHEEL_KINDS, check_fault, parse_fault
+from twin.hardware.protocol import MAX_SERVE_TIME
 from twin.params import WheelParams
 
 PERTURB_FIELDS = tuple(f.name for f in fields(WheelParams))
@@ -128,8 +129,8 @@ def wheel_fault_hook(server: Any, body: dict[str, Any]) -> dict[str, Any]:
     return {"kind": kind, "wheel": w, **state(server)}
 
 
-MAX_ONSET = 7 * 24 * 3600.0
-"""Latest onset T of a scheduled fault in [s] of simulated time: a week, the longest ``twin serve``."""
+MAX_ONSET = MAX_SERVE_TIME
+"""Latest onset T of a scheduled fault in [s] of simulated time: the longest ``twin serve``."""
 
 
 def scheduled_faults(specs: list[str]) -> list[tuple[float, dict[str, Any]]]:

@@ -28,6 +28,10 @@ from twin import kinematics
 from twin.errors import TwinError
 from twin.params import ROBOTINO4, RobotParams
 
+MAX_SERVE_TIME = 7 * 24 * 3600.0
+"""Longest a served twin runs in [s] of simulated time (a week): ``twin serve --duration`` and the latest
+onset of a scheduled fault (`twin.hardware.faults.MAX_ONSET`) stop there."""
+
 OMNIDRIVE = "/data/omnidrive"
 ODOMETRY = "/data/odometry"
 BUMPER = "/data/bumper"
