@@ -23,7 +23,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from twin._validate import in_range
@@ -141,7 +141,46 @@ def robot_of_args(args: argparse.Namespace) -> tuple[RobotParams, Perturbation]:
                                 wheel_radius_scale=s)  # fmt: skip
 
 
+@dataclass(frozen=True)
+class _Served:
+    """The served robots' options, validated: what every served twin is built from."""
+
+    duration: float | None
+    start: tuple[float, float, float]
+    factor: float
+    params: RobotParams
+    perturbation: Perturbation
+    world: Any
+    schedule: list[tuple[float, dict[str, Any]]]
+
+
 def run(args: argparse.Namespace) -> Summary:
+    o = _served_options(args)
+    out = sys.stderr if args.json else sys.stdout
+    if args.host not in LOOPBACK:
+        _warn_not_loopback(args.host)
+    from twin.live_target import parse_live
+
+    target = parse_live(getattr(args, "live", None))
+    if args.robots > 1 and not getattr(args, "shared_world", False):
+        if target is not None:
+            raise ConfigError(
+                "--live streams robots served from this process: with --robots N give --shared-world, "
+                "or stream one robot (--robots 1)"
+            )
+        return _serve_processes(args, out, o.duration)
+    servers = _shared_servers(args, o) if getattr(args, "shared_world", False) else _separate_servers(args, o)
+    # with a GL backend asked for, the first frame is made now, before the physics keeps real time and
+    # before the address is announced: a client that connects on the announcement is answered at once
+    gl = os.environ.get("MUJOCO_GL", "").strip()
+    camera = [s.prepare_camera() for s in servers] if gl else None
+    interrupted, live_stats = _serve_until_stopped(servers, o, target, out, gl, camera)
+    return _stopped_summary(args, servers, interrupted, camera, live_stats)
+
+
+def _served_options(args: argparse.Namespace) -> _Served:
+    """Parse and validate the served robots' options (count, ports, duration, start, time factor, robot,
+    world, scheduled faults): a bad one is a `ConfigError` before anything is built."""
     if not 1 <= args.robots <= MAX_ROBOTS:
         raise ConfigError(f"--robots must be in [1, {MAX_ROBOTS}], got {args.robots}")
     if not 0 <= args.port <= 65535 or (args.port and args.port + args.robots - 1 > 65535):
@@ -165,78 +204,84 @@ def run(args: argparse.Namespace) -> Summary:
         if not given:  # no --start: where the world starts the robot
             start = tuple(world.start.as_array().tolist())
         world.check_start(start, "--start" if given else "world.start")
-    from twin.hardware.faults import scheduled_faults, wheel_fault_hook
+    from twin.hardware.faults import scheduled_faults
 
     schedule = scheduled_faults(list(getattr(args, "fault", []) or []))
-    out = sys.stderr if args.json else sys.stdout
-    if args.host not in LOOPBACK:
-        print(
-            f"twin serve: WARNING: listening on {args.host}, not loopback: anyone who can reach this address "
-            "can drive the twin (and anything that trusts it). Use --host 127.0.0.1 unless you mean it.",
-            file=sys.stderr,
-            flush=True,
-        )
-    from twin.live_target import parse_live
+    return _Served(duration, start, factor, params, perturbation, world, schedule)
 
-    target = parse_live(getattr(args, "live", None))
-    if args.robots > 1 and not getattr(args, "shared_world", False):
-        if target is not None:
-            raise ConfigError(
-                "--live streams robots served from this process: with --robots N give --shared-world, "
-                "or stream one robot (--robots 1)"
-            )
-        return _serve_processes(args, out, duration)
+
+def _warn_not_loopback(host: str) -> None:
+    """Warn on stderr that a twin bound beyond loopback can be driven by anyone who reaches it."""
+    print(
+        f"twin serve: WARNING: listening on {host}, not loopback: anyone who can reach this address "
+        "can drive the twin (and anything that trusts it). Use --host 127.0.0.1 unless you mean it.",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def _shared_servers(args: argparse.Namespace, o: _Served) -> list[TwinServer]:
+    """``--shared-world``: the N servers of one world, robot i at the start + i m along x, facing +x."""
+    from twin.hardware.faults import wheel_fault_hook
+    from twin.hardware.server import shared_world_servers
+
+    start = o.start
+    poses = [(start[0] + i, start[1], 0.0 if i else start[2]) for i in range(args.robots)]
+    if o.world is not None:
+        for i, pose in enumerate(poses[1:], start=1):
+            o.world.check_start(pose, f"robot {i}'s start")
+    servers = shared_world_servers(
+        args.robots,
+        args.host,
+        [args.port + i for i in range(args.robots)] if args.port else None,
+        params=o.params,
+        perturbation=o.perturbation,
+        start_poses=poses,
+        time_factor=o.factor,
+        fault_hook=wheel_fault_hook,
+        world=o.world,
+        laser=args.laser,
+    )
+    for s in servers:
+        for t, body in o.schedule:
+            s.schedule_fault(t, body)
+    return servers
+
+
+def _separate_servers(args: argparse.Namespace, o: _Served) -> list[TwinServer]:
+    """The N servers of separate worlds in this process, one port each; a failed one stops those built."""
+    from twin.hardware.faults import wheel_fault_hook
+
     servers: list[TwinServer] = []
-    if getattr(args, "shared_world", False):
-        from twin.hardware.server import shared_world_servers
-
-        poses = [(start[0] + i, start[1], 0.0 if i else start[2]) for i in range(args.robots)]
-        if world is not None:
-            for i, pose in enumerate(poses[1:], start=1):
-                world.check_start(pose, f"robot {i}'s start")
-        servers = shared_world_servers(
-            args.robots,
-            args.host,
-            [args.port + i for i in range(args.robots)] if args.port else None,
-            params=params,
-            perturbation=perturbation,
-            start_poses=poses,
-            time_factor=factor,
-            fault_hook=wheel_fault_hook,
-            world=world,
-            laser=args.laser,
-        )
-        for s in servers:
-            for t, body in schedule:
-                s.schedule_fault(t, body)
     try:
-        for i in range(0 if servers else args.robots):
+        for i in range(args.robots):
             port = args.port + i if args.port else 0
             servers.append(
                 TwinServer(
                     args.host,
                     port,
-                    params=params,
-                    perturbation=perturbation,
-                    start_pose=start,
-                    time_factor=factor,
+                    params=o.params,
+                    perturbation=o.perturbation,
+                    start_pose=o.start,
+                    time_factor=o.factor,
                     fault_hook=wheel_fault_hook,
-                    world=world,
+                    world=o.world,
                     laser=args.laser,
                 )
             )
-            for t, body in schedule:
+            for t, body in o.schedule:
                 servers[-1].schedule_fault(t, body)
     except ConfigError:
         for s in servers:
             s.stop()
         raise
-    server = servers[0]
-    urls = ", ".join(s.url for s in servers)
-    # with a GL backend asked for, the first frame is made now, before the physics keeps real time and
-    # before the address is announced: a client that connects on the announcement is answered at once
-    gl = os.environ.get("MUJOCO_GL", "").strip()
-    camera = [s.prepare_camera() for s in servers] if gl else None
+    return servers
+
+
+def _serve_until_stopped(servers: list[TwinServer], o: _Served, target: Any, out: Any, gl: str,
+                         camera: list[str | None] | None) -> tuple[bool, Any]:  # fmt: skip
+    """Start the servers (and the ``--live`` stream), announce them, serve until Ctrl-C, SIGTERM or
+    ``--duration``, stop them; returns (interrupted, the live stream's stats or None)."""
 
     def _terminate(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
@@ -246,7 +291,7 @@ def run(args: argparse.Namespace) -> Summary:
         previous = signal.signal(signal.SIGTERM, _terminate)
     interrupted = False
     try:
-        live = None if target is None else _open_live(target, servers, params, world, start)
+        live = None if target is None else _open_live(target, servers, o.params, o.world, o.start)
     except BaseException:
         for s in servers:
             s.stop()
@@ -255,13 +300,14 @@ def run(args: argparse.Namespace) -> Summary:
         s.start()
     if live is not None:
         live[1].start()
+    urls = ", ".join(s.url for s in servers)
     print(f"twin serve: serving the twin on {urls} (Ctrl-C to stop)", file=out, flush=True)
     if camera is not None:
         why = next((w for w in camera if w is not None), None)
         note = f"renders (MUJOCO_GL={gl})" if why is None else f"UNAVAILABLE: {why}"
         print(f"  /cam0: the robot's camera {note}", file=out, flush=True)
     try:
-        end = None if duration is None else time.monotonic() + duration
+        end = None if o.duration is None else time.monotonic() + o.duration
         while end is None or time.monotonic() < end:
             time.sleep(0.1 if end is None else max(0.0, min(0.1, end - time.monotonic())))
     except KeyboardInterrupt:
@@ -275,6 +321,13 @@ def run(args: argparse.Namespace) -> Summary:
             live_stats = live[0].close()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+    return interrupted, live_stats
+
+
+def _stopped_summary(args: argparse.Namespace, servers: list[TwinServer], interrupted: bool,
+                     camera: list[str | None] | None, live_stats: Any) -> Summary:  # fmt: skip
+    """The summary of a stopped serve: the first robot's real-time figures, every robot's, the faults."""
+    server = servers[0]
     st = server.stats()
     data = {
         "url": server.url,

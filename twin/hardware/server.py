@@ -439,6 +439,21 @@ class LaserProvider:
         return self.last
 
 
+def _check_server_options(port: Any, time_factor: float, max_connections: int, idle_timeout: float,
+                          request_timeout: float) -> None:  # fmt: skip
+    """A `ConfigError` naming the first of a server's options out of its range."""
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise ConfigError(f"port must be an integer in [0, 65535], got {port!r}")
+    lo, hi = TIME_FACTOR_RANGE
+    if not lo <= float(time_factor) <= hi:
+        raise ConfigError(f"time_factor must be in [{lo}, {hi}], got {time_factor}")
+    if not 1 <= int(max_connections) <= 10000:
+        raise ConfigError(f"max_connections must be in [1, 10000], got {max_connections}")
+    for name, v in (("idle_timeout", idle_timeout), ("request_timeout", request_timeout)):
+        if not 0.01 <= float(v) <= 3600.0:
+            raise ConfigError(f"{name} must be in [0.01, 3600] s, got {v}")
+
+
 class TwinServer:
     """A twin served over HTTP in real time. Use as a context manager, or `start` / `stop`.
 
@@ -490,16 +505,7 @@ class TwinServer:
         twin: Twin | None = None,
         step_lock: Any = None,
     ) -> None:
-        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
-            raise ConfigError(f"port must be an integer in [0, 65535], got {port!r}")
-        lo, hi = TIME_FACTOR_RANGE
-        if not lo <= float(time_factor) <= hi:
-            raise ConfigError(f"time_factor must be in [{lo}, {hi}], got {time_factor}")
-        if not 1 <= int(max_connections) <= 10000:
-            raise ConfigError(f"max_connections must be in [1, 10000], got {max_connections}")
-        for name, v in (("idle_timeout", idle_timeout), ("request_timeout", request_timeout)):
-            if not 0.01 <= float(v) <= 3600.0:
-                raise ConfigError(f"{name} must be in [0.01, 3600] s, got {v}")
+        _check_server_options(port, time_factor, max_connections, idle_timeout, request_timeout)
         self.idle_timeout = float(idle_timeout)
         self.request_timeout = float(request_timeout)
         self.params = params
@@ -529,6 +535,14 @@ class TwinServer:
         # the twin itself: one step, reset or query at a time (shared by the servers of a shared world,
         # whose robots step in one physics)
         self._step_lock = step_lock if step_lock is not None else threading.Lock()
+        self._init_commands(time_factor, control_period)
+        self._init_counters()
+        self._init_served_state()
+        self._ctl = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="twin-control")
+        self._listen(host, port)
+
+    def _init_commands(self, time_factor: float, control_period: float) -> None:
+        """The set point, the commands not yet due, the time factor, pause and the built-in faults."""
         self._wake = threading.Event()
         self._setpoint = np.zeros(3)
         self._last_command = -math.inf
@@ -550,6 +564,9 @@ class TwinServer:
         self._schedule: list[tuple[float, dict[str, Any]]] = []  # (onset [s], /twin/fault body), by onset
         self._applied: list[dict[str, Any]] = []
         self._stop = threading.Event()
+
+    def _init_counters(self) -> None:
+        """The request counters and the real-time figures (lag, steps)."""
         self._counts = dict.fromkeys(
             ("requests", "bad_requests", "server_errors", "commands", "limited_commands", "late_commands",
              "short_bodies", "refused_connections", "timeouts", "evicted_connections"), 0)  # fmt: skip
@@ -559,6 +576,9 @@ class TwinServer:
         self._recent_steps: deque[float] = deque(maxlen=LAG_WINDOW)
         self._watchdog_stops = 0
         self._seq = 0
+
+    def _init_served_state(self) -> None:
+        """What the API serves: the first state, the odometry's frame, the scan, the history."""
         self._truth_theta = self.twin.pose().theta
         self._odo_origin = np.zeros(3)
         self._odo_base = np.zeros(3)
@@ -568,7 +588,9 @@ class TwinServer:
         self._state = self._snapshot(np.zeros(3), self._t0)
         self._view = self._pose_of_scene()
         self._history: deque[ServedState] = deque(maxlen=HISTORY)
-        self._ctl = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="twin-control")
+
+    def _listen(self, host: str, port: int) -> None:
+        """Bind the socket (a `ConfigError` if it cannot) and set up the HTTP side."""
         try:
             self._sock = socket.create_server((host, port), backlog=BACKLOG)
         except OSError as e:
