@@ -35,6 +35,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "which overrides the defaults. "
         "Every configuration key: twin run --keys"
     )
+    _stack_arguments(p)
+    _fault_and_world_arguments(p)
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set any configuration key, e.g. --set controller.r=[0.1,0.1,0.1] (TOML value; repeatable)",
+    )
+    p.add_argument("--config", type=Path, metavar="FILE.toml", help="experiment configuration file (TOML)")
+    p.add_argument(
+        "--scenario",
+        nargs="?",
+        const="",
+        metavar="NAME",
+        help="several robots in one world: follow, rendezvous (twin/assets/scenarios/); "
+        "without a name: list them",
+    )
+    p.add_argument(
+        "--profile",
+        metavar="NAME|FILE",
+        help="robot profile under --config (a named one such as 'lab', or a TOML file from twin calibrate)",
+    )
+    p.add_argument("--keys", action="store_true", help="list every configuration key (default, unit, range)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="run folder (default runs/<timestamp>)")
+    p.add_argument("--force", action="store_true", help="write into --out even if it already holds files")
+    p.add_argument("--no-record", action="store_true", help="skip run.rrd and the figures")
+    p.add_argument("--spawn", action="store_true", help="open a rerun viewer on the recording at the end")
+    from twin.live_target import add_live_argument
+
+    add_live_argument(p)
+
+
+def _stack_arguments(p: argparse.ArgumentParser) -> None:
+    """The control stack's named options: controller, plant, reference, periods, injected error, run."""
     p.add_argument("--controller", help=f"MPC variant: {', '.join(exp_config.CONTROLLERS)} (default lpv)")
     p.add_argument("--plant", help=f"{', '.join(PLANTS)} (default twin: MuJoCo physics)")
     p.add_argument("--trajectory", help=f"reference: {', '.join(REFERENCES)} (default lemniscate)")
@@ -53,6 +88,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", metavar="S", help="simulated time in [s] (default one reference period)")
     p.add_argument("--seed", metavar="N", help="seed of the injected error (default 0)")
     p.add_argument("--x0", nargs=3, metavar=("X", "Y", "THETA"), help="initial pose in [m, m, rad]")
+
+
+def _fault_and_world_arguments(p: argparse.ArgumentParser) -> None:
+    """Faults, tolerance, the world, a goal and the avoidance mode."""
     p.add_argument(
         "--fault",
         action="append",
@@ -83,35 +122,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="MODE",
         help="obstacle avoidance: stop (brake and resume), mpc (obstacles as MPC constraints), replan",
     )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="set any configuration key, e.g. --set controller.r=[0.1,0.1,0.1] (TOML value; repeatable)",
-    )
-    p.add_argument("--config", type=Path, metavar="FILE.toml", help="experiment configuration file (TOML)")
-    p.add_argument(
-        "--scenario",
-        nargs="?",
-        const="",
-        metavar="NAME",
-        help="several robots in one world: follow, rendezvous (twin/assets/scenarios/); "
-        "without a name: list them",
-    )
-    p.add_argument(
-        "--profile",
-        metavar="NAME|FILE",
-        help="robot profile under --config (a named one such as 'lab', or a TOML file from twin calibrate)",
-    )
-    p.add_argument("--keys", action="store_true", help="list every configuration key (default, unit, range)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="run folder (default runs/<timestamp>)")
-    p.add_argument("--force", action="store_true", help="write into --out even if it already holds files")
-    p.add_argument("--no-record", action="store_true", help="skip run.rrd and the figures")
-    p.add_argument("--spawn", action="store_true", help="open a rerun viewer on the recording at the end")
-    from twin.live_target import add_live_argument
-
-    add_live_argument(p)
 
 
 def _number(name: str, text: str | None, kind: type = float) -> Any:
@@ -373,30 +383,67 @@ def _run_folder(out: Path, new_dirs: list[Path]) -> Iterator[None]:
 
 def run(args: argparse.Namespace) -> Summary:
     if args.keys:
-        from twin.schema import describe
-
-        rows = describe(exp_config.ExperimentConfig)
-        data = {"keys": [{"key": k, "default": d, "unit_range": u, "doc": doc} for k, d, u, doc in rows]}
-        return Summary(exp_config.reference_text(), data)
+        return _keys_summary()
     team = _team_config(args)
     if team is not None:
         return team if isinstance(team, Summary) else _run_team(args, team)
-    if args.profile is not None:
-        from twin.experiments.profiles import resolve_with_profile
-
-        cfg = resolve_with_profile(args.profile, args.config, overrides(args))
-    else:
-        cfg = exp_config.resolve(args.config, overrides(args))
+    cfg = _one_robot_config(args)
     out = args.out if args.out is not None else _default_out()
     new_dirs = missing_dirs(out)
     out = output_dir("--out", out, force=args.force)
-    from twin.estimation.injected import PAPER_ERROR_BOUND
+    from twin.experiments.record import SUMMARY_FILE
+
+    live = open_live(args, "twin run")
+    result, files, record_note = _run_and_record(args, cfg, out, new_dirs, live)
+    s = result.summary
+    lines = _figure_lines(cfg, s)
+    lines.extend(fault_lines(s.get("faults")))
+    if result.stopped:
+        lines.append(f"  STOPPED: {result.stopped}")
+    if live is not None and live.stats is not None:
+        from twin.viz.live import summary_lines
+
+        lines.extend(summary_lines(live.stats))
+        s["live"] = live.stats_dict()
+    lines.append(f"  run folder: {out}" + (f" ({', '.join(files)})" if files else ""))
+    if record_note:
+        lines.append(f"  {record_note}")
+    data = dict(s)
+    data["run_dir"] = str(out)
+    data["summary_file"] = str(out / SUMMARY_FILE)
+    data["outputs"] = files
+    data["record_note"] = record_note
+    return Summary("\n".join(lines), data, exit_code=1 if result.stopped else 0)
+
+
+def _keys_summary() -> Summary:
+    """``--keys``: every configuration key with its default, unit and range."""
+    from twin.schema import describe
+
+    rows = describe(exp_config.ExperimentConfig)
+    data = {"keys": [{"key": k, "default": d, "unit_range": u, "doc": doc} for k, d, u, doc in rows]}
+    return Summary(exp_config.reference_text(), data)
+
+
+def _one_robot_config(args: argparse.Namespace) -> Any:
+    """The one-robot run's configuration: defaults <- --profile <- --config <- the command line."""
+    if args.profile is not None:
+        from twin.experiments.profiles import resolve_with_profile
+
+        return resolve_with_profile(args.profile, args.config, overrides(args))
+    else:
+        return exp_config.resolve(args.config, overrides(args))
+
+
+def _run_and_record(args: argparse.Namespace, cfg: Any, out: Path, new_dirs: list[Path],
+                    live: Any) -> tuple[Any, list[str], str | None]:  # fmt: skip
+    """Run the experiment into ``out`` (streamed to ``live``), then write run.rrd and the figures even
+    when the run failed; returns (the result, the recording's files, a note if it was skipped)."""
     from twin.experiments.record import SUMMARY_FILE, run_experiment
 
     result = None
     record_note = None
     files: list[str] = []
-    live = open_live(args, "twin run")
     try:
         on_build = live.on_build if live else None
         with _run_folder(out, new_dirs):
@@ -411,7 +458,14 @@ def run(args: argparse.Namespace) -> Summary:
                 record_note = f"recording failed: {type(e).__name__}: {e}"
             if record_note and result is None:
                 print(f"twin run: {record_note}", file=sys.stderr)
-    s = result.summary
+    return result, files, record_note
+
+
+def _figure_lines(cfg: Any, s: dict[str, Any]) -> list[str]:
+    """The summary's figures: the control stack, the estimate, the MSE table, solve times, the applied
+    limits, the world and the wall time."""
+    from twin.estimation.injected import PAPER_ERROR_BOUND
+
     est, ctl = cfg.estimator, cfg.controller
     noise = "off" if est.noise == 0 else f"{est.noise:g} × paper ({est.distribution})"
     c, st, fb, tm = s["constraints"], s["solve_time"], s["fallback"], s["timing"]
@@ -448,23 +502,7 @@ def run(args: argparse.Namespace) -> Summary:
         )
     lines.extend(world_lines(s))
     lines.append(f"  wall {tm['wall_s']:.2f} s = {tm['real_time_factor']:.1f}× real time")
-    lines.extend(fault_lines(s.get("faults")))
-    if result.stopped:
-        lines.append(f"  STOPPED: {result.stopped}")
-    if live is not None and live.stats is not None:
-        from twin.viz.live import summary_lines
-
-        lines.extend(summary_lines(live.stats))
-        s["live"] = live.stats_dict()
-    lines.append(f"  run folder: {out}" + (f" ({', '.join(files)})" if files else ""))
-    if record_note:
-        lines.append(f"  {record_note}")
-    data = dict(s)
-    data["run_dir"] = str(out)
-    data["summary_file"] = str(out / SUMMARY_FILE)
-    data["outputs"] = files
-    data["record_note"] = record_note
-    return Summary("\n".join(lines), data, exit_code=1 if result.stopped else 0)
+    return lines
 
 
 def _team_config(args: argparse.Namespace) -> Any:
