@@ -66,8 +66,38 @@ def _cm(v: Any) -> str:
 
 def run(args: argparse.Namespace) -> Summary:
     from twin.experiments.mirror import mirror_report, run_mirror
-    from twin.hardware.client import FAILSAFE_RETRY
 
+    cfg = _mirror_config(args)
+    out = output_dir(
+        "--out",
+        args.out or Path("runs") / time.strftime("mirror-%Y%m%d-%H%M%S", time.gmtime()),
+        force=args.force,
+    )
+    from twin.commands.run import open_live
+
+    live = open_live(args, "twin mirror")
+    try:
+        result = run_mirror(args.robot, cfg, out, sid=args.sid, record=not args.no_record, show_progress=True,
+                            live=live)  # fmt: skip
+    finally:
+        if live is not None:
+            live.close(out / "mirror.json")
+    data = mirror_report(result, args.robot)
+    lines = [*_link_lines(result, args.robot), *_fault_lines(result), *_comparison_lines(result)]
+    if live is not None and live.stats is not None:
+        from twin.viz.live import summary_lines
+
+        lines.extend(summary_lines(live.stats))
+        data["live"] = live.stats_dict()
+    lines.append(
+        f"  run folder   {result.run_dir}" + (f"; recording {result.recording}" if result.recording else "")
+    )
+    code = 130 if result.interrupted else (1 if result.fault is not None else 0)
+    return Summary("\n".join(lines), data, exit_code=code)
+
+
+def _mirror_config(args: argparse.Namespace) -> Any:
+    """The run's configuration: on the robot's odometry, then the profile, the file and the options."""
     cli = {
         "reference.kind": args.trajectory,
         "controller.kind": args.controller,
@@ -84,28 +114,17 @@ def run(args: argparse.Namespace) -> Summary:
     if args.profile is not None:
         from twin.experiments.profiles import resolve_with_profile
 
-        cfg = resolve_with_profile(args.profile, args.config, cli, base=base)
+        return resolve_with_profile(args.profile, args.config, cli, base=base)
     else:
-        cfg = resolve(args.config, cli, base=base)
-    out = output_dir(
-        "--out",
-        args.out or Path("runs") / time.strftime("mirror-%Y%m%d-%H%M%S", time.gmtime()),
-        force=args.force,
-    )
-    from twin.commands.run import open_live
+        return resolve(args.config, cli, base=base)
 
-    live = open_live(args, "twin mirror")
-    try:
-        result = run_mirror(args.robot, cfg, out, sid=args.sid, record=not args.no_record, show_progress=True,
-                            live=live)  # fmt: skip
-    finally:
-        if live is not None:
-            live.close(out / "mirror.json")
-    data = mirror_report(result, args.robot)
+
+def _link_lines(result: Any, robot: str) -> list[str]:
+    """The summary's first lines: duration, readings, round trips, the twin's lag, the robot's age."""
     n_odo, n_cmd = result.counts.get("odometry", 0), result.counts.get("commands", 0)
     o_rtt, c_rtt = result.odometry_rtt, result.command_rtt
     lines = [
-        f"mirror run on {args.robot}: {result.duration:.2f} s"
+        f"mirror run on {robot}: {result.duration:.2f} s"
         + (" (interrupted)" if result.interrupted else "")
         + f", {n_odo} odometry readings, {n_cmd} commands",
         f"  round trips  odometry p50 {o_rtt['p50'] * 1e3:.1f} ms, p99 {o_rtt['p99'] * 1e3:.1f} ms; "
@@ -127,6 +146,14 @@ def run(args: argparse.Namespace) -> Summary:
         lines.append(f"  robot late   its state was up to {age['max'] * 1e3:.0f} ms old (p99 "
                      f"{age['p99'] * 1e3:.0f} ms: a served twin behind real time); readings judged at the "
                      "time they describe")  # fmt: skip
+    return lines
+
+
+def _fault_lines(result: Any) -> list[str]:
+    """A link fault, the faults the monitor detected and whether the robot acknowledged the zero."""
+    from twin.hardware.client import FAILSAFE_RETRY
+
+    lines = []
     if result.fault is not None:
         f = result.fault
         lines.append(f"  LINK FAULT   {f.kind} at t = {f.time:.3f} s: {f.detail}")
@@ -142,6 +169,12 @@ def run(args: argparse.Namespace) -> Summary:
             "  NOT STOPPED  the zero command never reached the robot (no acknowledgment in "
             f"{FAILSAFE_RETRY:g} s of retries): only its own watchdog (200 ms) stops it"
         )
+    return lines
+
+
+def _comparison_lines(result: Any) -> list[str]:
+    """Real − twin on truth and odometry (or why not compared)."""
+    lines = []
     for signal, c in result.comparison.items():
         label = "truth" if signal == "true" else "odometry"
         if "error" in c:
@@ -156,13 +189,4 @@ def run(args: argparse.Namespace) -> Summary:
         )
     if not result.truth_available:
         lines.append("  (the robot offers no ground truth: compared on odometry only)")
-    if live is not None and live.stats is not None:
-        from twin.viz.live import summary_lines
-
-        lines.extend(summary_lines(live.stats))
-        data["live"] = live.stats_dict()
-    lines.append(
-        f"  run folder   {result.run_dir}" + (f"; recording {result.recording}" if result.recording else "")
-    )
-    code = 130 if result.interrupted else (1 if result.fault is not None else 0)
-    return Summary("\n".join(lines), data, exit_code=code)
+    return lines

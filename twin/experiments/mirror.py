@@ -756,33 +756,25 @@ def make_twin(cfg: Any, perturbation: Perturbation | None = None) -> Any:
     return TwinRobot(plant, pid)
 
 
-def run_mirror(
-    url: str,
-    cfg: Any,
-    out: str | Path,
-    *,
-    sid: str = "twin-mirror",
-    twin_perturbation: Any = None,
-    record: bool = True,
-    show_progress: bool = False,
-    live: Any = None,
-    twin_step_hook: Callable[[], None] | None = None,
-) -> MirrorResult:
-    """Run the control stack ``cfg`` (a `twin.experiments.ExperimentConfig`, estimator.source = odometry)
-    against the robot at
-    ``url`` with the twin mirroring it; write the mirror run folder ``out`` (see the module docstring).
+@dataclass
+class _Drive:
+    """What driving the robot with the twin mirroring it left: the link, the mirrored robot, the end."""
 
-    A link fault ends the run early (the client has already stopped the robot); Ctrl-C and SIGTERM too.
-    In every case the robot is sent zero (recorded, with whether it was acknowledged), everything recorded
-    so far is kept and the outputs are still written. The twin replays the commands in its own process
-    (`TwinReplay`; ``twin_step_hook`` is called there after every 10 ms step). ``live``: a
-    `twin.viz.live.LiveRun` to stream to (closed by the caller, after this returns: it follows the twin's
-    rows to the end).
-    """
-    run_dir = Path(out)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    twin = TwinReplay(cfg, twin_perturbation, run_dir, twin_step_hook)
-    twin.wait_ready()  # before the robot is touched: the twin's start-up is no lag
+    client: RobotinoClient
+    mirrored: MirroredRobot
+    truth: bool
+    """The robot served ground truth (a `TruthTracker` followed it)."""
+    fault: Any
+    interrupted: bool
+    duration: float
+    final_lag: float
+    counts: dict[str, int]
+
+
+def _drive(url: str, cfg: Any, run_dir: Path, twin: TwinReplay, *, sid: str, show_progress: bool,
+           live: Any) -> _Drive:  # fmt: skip
+    """Connect to the robot and run the control stack on it, the twin mirroring; however the run ends,
+    the robot is sent zero and the truth tracker and the mirror are stopped (Ctrl-C held off meanwhile)."""
     fault = None
     interrupted = False
     with sigterm_as_interrupt():
@@ -820,16 +812,17 @@ def run_mirror(
         counts = mirrored.finish()  # waits for a trailing twin: Ctrl-C cuts that short (robot stopped)
         counts["retries"] = client.counts["retries"]
         counts["overdue"] = client.counts["overdue"]
-    closest_call = client.closest_call
-    odo_rtt = mirrored.odometry_rtt.as_dict()
-    cmd_rtt = mirrored.command_rtt.as_dict()
-    stop_confirmed = client.stop_confirmed
+    return _Drive(client, mirrored, tracker is not None, fault, interrupted, duration, final_lag, counts)
 
+
+def _compare_runs(run_dir: Path, truth: bool, record: bool) -> tuple[dict[str, dict[str, Any]], Any]:
+    """Real vs twin on truth (where the robot had it) and odometry, and the rerun recording of both;
+    returns (comparison by signal, the recording or None)."""
     comparison: dict[str, dict[str, Any]] = {}
     recording = None
     real_log = RunLog.load(run_dir / "real")
     twin_log = RunLog.load(run_dir / "twin")
-    for sig in ("true", "odom") if tracker is not None else ("odom",):
+    for sig in ("true", "odom") if truth else ("odom",):
         try:
             comparison[sig] = compare_logs(twin_log, real_log, signal=sig)[0].as_dict()
         except ConfigError as e:  # too short a run to compare: say so, keep the data
@@ -839,28 +832,64 @@ def run_mirror(
 
         recording = record_runs(run_dir / "mirror.rrd", {"twin": twin_log, "real": real_log},
                                 difference=("real", "twin"))  # fmt: skip
+    return comparison, recording
+
+
+def run_mirror(
+    url: str,
+    cfg: Any,
+    out: str | Path,
+    *,
+    sid: str = "twin-mirror",
+    twin_perturbation: Any = None,
+    record: bool = True,
+    show_progress: bool = False,
+    live: Any = None,
+    twin_step_hook: Callable[[], None] | None = None,
+) -> MirrorResult:
+    """Run the control stack ``cfg`` (a `twin.experiments.ExperimentConfig`, estimator.source = odometry)
+    against the robot at
+    ``url`` with the twin mirroring it; write the mirror run folder ``out`` (see the module docstring).
+
+    A link fault ends the run early (the client has already stopped the robot); Ctrl-C and SIGTERM too.
+    In every case the robot is sent zero (recorded, with whether it was acknowledged), everything recorded
+    so far is kept and the outputs are still written. The twin replays the commands in its own process
+    (`TwinReplay`; ``twin_step_hook`` is called there after every 10 ms step). ``live``: a
+    `twin.viz.live.LiveRun` to stream to (closed by the caller, after this returns: it follows the twin's
+    rows to the end).
+    """
+    run_dir = Path(out)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    twin = TwinReplay(cfg, twin_perturbation, run_dir, twin_step_hook)
+    twin.wait_ready()  # before the robot is touched: the twin's start-up is no lag
+    d = _drive(url, cfg, run_dir, twin, sid=sid, show_progress=show_progress, live=live)
+    closest_call = d.client.closest_call
+    odo_rtt = d.mirrored.odometry_rtt.as_dict()
+    cmd_rtt = d.mirrored.command_rtt.as_dict()
+    stop_confirmed = d.client.stop_confirmed
+    comparison, recording = _compare_runs(run_dir, d.truth, record)
     summary_path = run_dir / "real" / "summary.json"
     loop_summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     result = MirrorResult(
         run_dir=run_dir,
-        duration=duration,
-        fault=fault,
-        interrupted=interrupted,
-        truth_available=tracker is not None,
+        duration=d.duration,
+        fault=d.fault,
+        interrupted=d.interrupted,
+        truth_available=d.truth,
         comparison=comparison,
         odometry_rtt=odo_rtt,
         command_rtt=cmd_rtt,
-        counts=counts,
+        counts=d.counts,
         loop_summary=loop_summary,
         recording=recording,
         stop_confirmed=stop_confirmed,
-        faults_detected=list(mirrored.monitor.detections),
-        twin_lag={"max": twin.max_lag, "final": final_lag},
-        live=dict(mirrored.live),
-        epoch=client.epoch,
-        start=mirrored.start,
+        faults_detected=list(d.mirrored.monitor.detections),
+        twin_lag={"max": twin.max_lag, "final": d.final_lag},
+        live=dict(d.mirrored.live),
+        epoch=d.client.epoch,
+        start=d.mirrored.start,
         closest_call=closest_call,
-        robot_state_age=mirrored.state_age.as_dict(),
+        robot_state_age=d.mirrored.state_age.as_dict(),
     )
     (run_dir / "mirror.json").write_text(json.dumps(jsonable(mirror_report(result, url)), indent=2) + "\n")
     return result
