@@ -520,42 +520,91 @@ def calibrate(
     if not logs:
         raise ConfigError("calibration needs at least one log")
     names = tuple(fit) if fit is not None else default_fit(params)
-    specs = [FITTABLE[n] for n in names]
-    lo = np.array([s.lo for s in specs])
-    hi = np.array([s.hi for s in specs])
-    width = hi - lo
-    p0 = np.clip(np.array([get_value(params, n) for n in names]), lo, hi)
-    phys = np.array([s.physics for s in specs])
-    replays = 0
-    om = any(n.startswith(("odometry_", "gyro_")) for n in names)  # the odometry model is fitted
+    f = _Fit(logs, params, names, pid_period, floor_friction, on_replay)
+    p0 = np.clip(np.array([get_value(params, n) for n in names]), f.lo, f.hi)
+    traces = f.run_all(p0, logs)
+    before = tuple(discrepancy(lg, tr) for lg, tr in zip(logs, traces, strict=True))
+    o = _outer_iterations(f, p0, traces, max_outer, tol)
+    p, traces = o.p, o.traces
+    after = tuple(discrepancy(lg, tr) for lg, tr in zip(logs, traces, strict=True))
+    cov, sv, ident, corr = _uncertainty(f, o)
+    notes: list[str] = []
+    moving = np.zeros(len(p))
+    if o.step >= tol and len(o.iterates) >= 3:
+        moving, note = _still_to_go(o.iterates, p, f.width, max_outer)
+        notes.append(note)
+    estimates = _estimates(f, p, p0, cov, moving, ident, notes)
+    fitted = f.params_of(p)
+    hb = ha = ()
+    if holdout:
+        hb = tuple(discrepancy(lg, tr) for lg, tr in zip(holdout, f.run_all(p0, holdout), strict=True))
+        ha = tuple(discrepancy(lg, tr) for lg, tr in zip(holdout, f.run_all(p, holdout), strict=True))
+    return CalibrationResult(
+        fitted, tuple(estimates), sv, before, after, hb, ha, o.iterations, f.replays, tuple(notes), corr
+    )
 
-    def params_of(p: np.ndarray) -> RobotParams:
-        return with_values(params, dict(zip(names, p, strict=True)))
 
-    def run_all(p: np.ndarray, which: Sequence[DriveLog]) -> list[Trace]:
-        nonlocal replays
-        replays += len(which)
-        rp = params_of(p)
+class _Fit:
+    """The fit's problem: the logs, the fitted parameters (bounds, which act through physics only), the
+    twin's replays (counted) and the residuals of the twin and of its kinematic surrogate."""
+
+    def __init__(self, logs: Sequence[DriveLog], params: RobotParams, names: tuple[str, ...],
+                 pid_period: float, floor_friction: float | None,
+                 on_replay: Callable[[int], None] | None) -> None:  # fmt: skip
+        self.logs, self.params, self.names = logs, params, names
+        self.specs = [FITTABLE[n] for n in names]
+        self.lo = np.array([s.lo for s in self.specs])
+        self.hi = np.array([s.hi for s in self.specs])
+        self.width = self.hi - self.lo
+        self.phys = np.array([s.physics for s in self.specs])
+        self.om = any(n.startswith(("odometry_", "gyro_")) for n in names)  # the odometry model is fitted
+        self.pid_period, self.floor_friction, self.on_replay = pid_period, floor_friction, on_replay
+        self.replays = 0
+
+    def params_of(self, p: np.ndarray) -> RobotParams:
+        return with_values(self.params, dict(zip(self.names, p, strict=True)))
+
+    def run_all(self, p: np.ndarray, which: Sequence[DriveLog]) -> list[Trace]:
+        """The twin's replays of ``which`` with the values ``p``."""
+        self.replays += len(which)
+        rp = self.params_of(p)
         out = []
         for lg in which:
-            out.append(replay(lg, rp, pid_period=pid_period, floor_friction=floor_friction))
-            if on_replay is not None:
-                on_replay(1)
+            out.append(replay(lg, rp, pid_period=self.pid_period, floor_friction=self.floor_friction))
+            if self.on_replay is not None:
+                self.on_replay(1)
         return out
 
-    def kin_res(p: np.ndarray, traces: list[Trace]) -> np.ndarray:
-        rp = params_of(p)
-        return np.concatenate(
-            [residuals(lg, kinematic_trace(tr, rp), om) for lg, tr in zip(logs, traces, strict=True)]
-        )
+    def kin_res(self, p: np.ndarray, traces: list[Trace]) -> np.ndarray:
+        """The kinematic surrogate's residuals at ``p`` (the wheel angles of ``traces``)."""
+        rp = self.params_of(p)
+        pairs = zip(self.logs, traces, strict=True)
+        return np.concatenate([residuals(lg, kinematic_trace(tr, rp), self.om) for lg, tr in pairs])
 
-    def twin_res(traces: list[Trace]) -> np.ndarray:
-        return np.concatenate([residuals(lg, tr, om) for lg, tr in zip(logs, traces, strict=True)])
+    def twin_res(self, traces: list[Trace]) -> np.ndarray:
+        """The twin's residuals on the logs."""
+        return np.concatenate([residuals(lg, tr, self.om) for lg, tr in zip(self.logs, traces, strict=True)])
 
-    traces = run_all(p0, logs)
-    before = tuple(discrepancy(lg, tr) for lg, tr in zip(logs, traces, strict=True))
+
+@dataclass(frozen=True)
+class _Outer:
+    """Where the outer iteration stopped: the estimate kept, its replays and residuals, the last
+    linearisation (`least_squares` result, None without an iteration), the iterates, the last step."""
+
+    p: np.ndarray
+    traces: list[Trace]
+    r_final: np.ndarray
+    res: Any
+    iterations: int
+    iterates: list[np.ndarray]
+    step: float
+
+
+def _outer_iterations(f: _Fit, p0: np.ndarray, traces: list[Trace], max_outer: int, tol: float) -> _Outer:
+    """The space-mapping iteration (module docstring): per outer step the physics-only columns by forward
+    differences, the corrected surrogate minimised, the twin replayed; keeps the best-matching iterate."""
+    lo, hi, width, logs, om = f.lo, f.hi, f.width, f.logs, f.om
     p = p0.copy()
-    notes: list[str] = []
     res = None
     j_phys = np.zeros((0, 0))
     it = 0
@@ -563,43 +612,49 @@ def calibrate(
     iterates = [p.copy()]
     step = math.inf
     for it in range(1, max_outer + 1):  # noqa: B007 (the count is reported)
-        r_twin = twin_res(traces)
+        r_twin = f.twin_res(traces)
         cost = float(r_twin @ r_twin)
         if best is None or cost < best[0]:
             best = (cost, p.copy(), traces)
-        shift = r_twin - kin_res(p, traces)
+        shift = r_twin - f.kin_res(p, traces)
         j_phys = np.zeros((len(r_twin), len(p)))
-        for k in np.flatnonzero(phys):
+        for k in np.flatnonzero(f.phys):
             h = 0.05 * width[k] * (1 if p[k] + 0.05 * width[k] <= hi[k] else -1)
             q = p.copy()
             q[k] += h
             r_q = np.concatenate(
-                [residuals(lg, tr, om) for lg, tr in zip(logs, run_all(q, logs), strict=True)]
+                [residuals(lg, tr, om) for lg, tr in zip(logs, f.run_all(q, logs), strict=True)]
             )
             j_phys[:, k] = (r_q - r_twin) / h
         pk = p.copy()
 
         def model(q: np.ndarray, pk=pk, shift=shift, j_phys=j_phys, traces=traces) -> np.ndarray:
-            return kin_res(q, traces) + shift + j_phys @ (q - pk)
+            return f.kin_res(q, traces) + shift + j_phys @ (q - pk)
 
         res = least_squares(model, p, bounds=(lo, hi), x_scale=width, method="trf", xtol=1e-10, ftol=1e-12)
         step = np.max(np.abs(res.x - p) / width)
         p = res.x
         iterates.append(p.copy())
-        traces = run_all(p, logs)
+        traces = f.run_all(p, logs)
         if step < tol:
             break
-    r_final = twin_res(traces)
+    r_final = f.twin_res(traces)
     if best is not None and best[0] < float(r_final @ r_final):
         # the last step made the twin match worse (the surrogate's linearisation failed): keep the best
         _, p, traces = best
-        r_final = twin_res(traces)
-    after = tuple(discrepancy(lg, tr) for lg, tr in zip(logs, traces, strict=True))
+        r_final = f.twin_res(traces)
+    return _Outer(p, traces, r_final, res, it, iterates, step)
+
+
+def _uncertainty(f: _Fit, o: _Outer) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The covariance of the estimate, the singular values of the bound-scaled Jacobian, which parameters
+    act at all and the residuals' correlation (samples per independent residual)."""
+    p, r_final, res, width = o.p, o.r_final, o.res, f.width
     # uncertainty from the last linearisation's Jacobian (surrogate + physics columns), the residual
     # variance, and the residuals' correlation along each log
     jac = np.asarray(res.jac) if res is not None else np.zeros((1, len(p)))
     dof = max(len(r_final) - len(p), 1)
-    corr = residual_correlation(logs, traces, om)
+    corr = residual_correlation(f.logs, o.traces, f.om)
     s2 = float(r_final @ r_final) / dof * corr
     scaled = jac * width
     sv = np.linalg.svd(scaled, compute_uv=False)
@@ -608,19 +663,29 @@ def calibrate(
     cov = (vt[keep].T / s[keep] ** 2) @ vt[keep] * s2
     col = np.linalg.norm(scaled, axis=0)
     ident = col > 1e-6 * max(float(col.max()), 1e-300)
-    # not converged: the estimate may still be moving by about its last steps, whatever the local σ says
-    moving = np.zeros(len(p))
-    if step >= tol and len(iterates) >= 3:
-        d1, d2 = np.abs(iterates[-1] - iterates[-2]), np.abs(iterates[-2] - iterates[-3])
-        # steps shrinking by a ratio q leave about last step × q / (1 - q) to go (q capped at 0.9)
-        q = min(float(np.max(d1 / width)) / max(float(np.max(d2 / width)), 1e-300), 0.9)
-        moving = np.maximum(np.abs(iterates[-1] - p), d1 * q / (1.0 - q))
-        notes.append(
-            f"not converged in {max_outer} outer iterations (the last step moved parameters by up to "
-            f"{np.max(d1 / width):.1%} of their bounds); the σ include what is left to go"
-        )
+    return cov, sv, ident, corr
+
+
+def _still_to_go(iterates: list[np.ndarray], p: np.ndarray, width: np.ndarray,
+                 max_outer: int) -> tuple[np.ndarray, str]:  # fmt: skip
+    """Not converged: how far the estimate may still move by its shrinking last steps, and the note."""
+    d1, d2 = np.abs(iterates[-1] - iterates[-2]), np.abs(iterates[-2] - iterates[-3])
+    # steps shrinking by a ratio q leave about last step × q / (1 - q) to go (q capped at 0.9)
+    q = min(float(np.max(d1 / width)) / max(float(np.max(d2 / width)), 1e-300), 0.9)
+    moving = np.maximum(np.abs(iterates[-1] - p), d1 * q / (1.0 - q))
+    note = (
+        f"not converged in {max_outer} outer iterations (the last step moved parameters by up to "
+        f"{np.max(d1 / width):.1%} of their bounds); the σ include what is left to go"
+    )
+    return moving, note
+
+
+def _estimates(f: _Fit, p: np.ndarray, p0: np.ndarray, cov: np.ndarray, moving: np.ndarray,
+               ident: np.ndarray, notes: list[str]) -> list[ParamEstimate]:  # fmt: skip
+    """Each parameter's estimate with its σ; a note in ``notes`` for each one the logs do not determine."""
+    width = f.width
     estimates = []
-    for k, sp in enumerate(specs):
+    for k, sp in enumerate(f.specs):
         std = math.hypot(math.sqrt(max(cov[k, k], 0.0)), moving[k]) if ident[k] else math.nan
         if not ident[k]:
             notes.append(f"{sp.name}: no effect on these logs (not identifiable), left at {p[k]:.6g}")
@@ -633,14 +698,7 @@ def calibrate(
         estimates.append(
             ParamEstimate(sp.name, float(p[k]), std, float(p0[k]), sp.lo, sp.hi, sp.unit, bool(ident[k]))
         )
-    fitted = params_of(p)
-    hb = ha = ()
-    if holdout:
-        hb = tuple(discrepancy(lg, tr) for lg, tr in zip(holdout, run_all(p0, holdout), strict=True))
-        ha = tuple(discrepancy(lg, tr) for lg, tr in zip(holdout, run_all(p, holdout), strict=True))
-    return CalibrationResult(
-        fitted, tuple(estimates), sv, before, after, hb, ha, it, replays, tuple(notes), corr
-    )
+    return estimates
 
 
 def max_replays(n_logs: int, names: Sequence[str], n_holdout: int = 0, max_outer: int = 4) -> int:
