@@ -2,7 +2,7 @@
 point down the layers of the paper's Fig. 1 (foundation → control, worlds, sensors → the robot → plants →
 faults, the robot's API, figures → experiments → calibration → commands). The imports that still run
 against the layering are listed in `KNOWN_UPWARD`: a new one fails, and an entry that is gone must leave
-the list (it only shrinks)."""
+the list (it only shrinks). No function is longer than 80 lines but those in `KNOWN_LONG` (same rule)."""
 
 import ast
 from pathlib import Path
@@ -197,3 +197,55 @@ def test_imports_point_down_the_layers():
 def test_every_module_has_a_layer():
     for m in MODULES:
         layer(m)
+
+
+MAX_FUNCTION_LINES = 80
+"""Longest function in twin/ in lines, its docstring included (``end_lineno - lineno + 1``)."""
+
+KNOWN_LONG = {
+    # (file under twin/, qualified name): being split (the issue's item 7); the list only shrinks
+    ("commands/faults.py", "run"),
+    ("experiments/campaign.py", "score"),
+    ("experiments/record.py", "summarize"),
+    ("experiments/sweep.py", "run_sweep"),
+    ("experiments/team.py", "build_team"),
+    ("faults/diagnosis.py", "DiagnosisMonitor.update"),
+    ("robot/sim.py", "Twin._bind"),
+    ("robot/sim.py", "_apply_params"),
+}
+
+
+def _function_lengths(source: str) -> dict[str, int]:
+    """Every function and method of ``source`` (nested ones too) by qualified name: its length in lines."""
+    out: dict[str, int] = {}
+
+    def visit(node: ast.AST, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                out[prefix + child.name] = child.end_lineno - child.lineno + 1
+                visit(child, f"{prefix}{child.name}.")
+            elif isinstance(child, ast.ClassDef):
+                visit(child, f"{prefix}{child.name}.")
+            else:
+                visit(child, prefix)
+
+    visit(ast.parse(source), "")
+    return out
+
+
+def test_no_function_is_longer_than_80_lines():
+    lengths = {
+        (p.relative_to(PACKAGE).as_posix(), name): n
+        for p in PACKAGE.rglob("*.py")
+        for name, n in _function_lengths(p.read_text(encoding="utf-8")).items()
+    }
+    # the measure sees what it must: methods, nested functions, a decorated one from its `def`
+    sample = "class A:\n    def f(self):\n        def g():\n            pass\n\n        return g\n"
+    sample += "\n\n@x\ndef h(): ...\n"
+    assert _function_lengths(sample) == {"A.f": 5, "A.f.g": 2, "h": 1}
+    assert len(lengths) > 500
+    long = {k for k, n in lengths.items() if n > MAX_FUNCTION_LINES}
+    new = sorted((f"{f} {name}", lengths[f, name]) for f, name in long - KNOWN_LONG)
+    assert not new, f"functions over {MAX_FUNCTION_LINES} lines (file, lines): {new}"
+    gone = sorted(KNOWN_LONG - long)
+    assert not gone, f"no longer over {MAX_FUNCTION_LINES} lines, remove from KNOWN_LONG: {gone}"
