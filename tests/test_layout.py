@@ -204,10 +204,7 @@ MAX_FUNCTION_LINES = 80
 
 KNOWN_LONG = {
     # (file under twin/, qualified name): being split (the item 7); the list only shrinks
-    ("commands/faults.py", "run"),
-    ("experiments/campaign.py", "score"),
     ("experiments/record.py", "summarize"),
-    ("experiments/sweep.py", "run_sweep"),
     ("experiments/team.py", "build_team"),
     ("faults/diagnosis.py", "DiagnosisMonitor.update"),
     ("robot/sim.py", "Twin._bind"),
