@@ -275,8 +275,11 @@ def test_start_poses_are_checked_against_walls_obstacles_and_other_robots():
         build(cfg)
     # a world robot that starts inside a wall
     other = {"trajectory": "line", "options": {"start": [3.0, 1.95], "end": [4.0, 1.95]}}
-    with pytest.raises(ConfigError, match=r"^world\.robots\[0\] starts at \(3\.000, 1\.950\) m, overlapping "
-                       r"world\.walls\[0\]"):
+    with pytest.raises(
+        ConfigError,
+        match=r"^world\.robots\[0\] starts at \(3\.000, 1\.950\) m, overlapping "
+        r"world\.walls\[0\]",
+    ):
         world_from_dict({**box, "robots": [other]})
 
 
@@ -412,3 +415,51 @@ def test_what_commands_write_by_default_is_ignored_by_git():
     lines = (Path(__file__).resolve().parents[1] / ".gitignore").read_text().splitlines()
     for folder in (run.RUNS_DIR, sweep.SWEEPS_DIR, export_urdf.DEFAULT_OUT.parent):
         assert f"{folder}/" in lines, folder
+
+
+def test_serve_set_reaches_the_served_robot_over_the_profile_and_its_processes():
+    from twin.commands.serve import _child_argv, robot_of_args
+    from twin.experiments.profiles import load_profile, robot_of
+
+    args = _parse("serve",
+        ["--profile", "lab", "--set", "robot.com_offset=[0.01, -0.02]", "--set", "robot.floor_friction=0.6"]
+    )
+    params, perturbation = robot_of_args(args)
+    lab, _ = robot_of(load_profile("lab"))
+    assert params.com_offset == (0.01, -0.02) and perturbation.floor_friction == 0.6
+    assert params.wheels == lab.wheels  # the profile's wheels stay under the --set keys
+    # --robots N: every robot's process gets the same --set items
+    argv = _child_argv(args, 9000, None)
+    assert argv.count("--set") == 2 and "robot.floor_friction=0.6" in argv
+
+
+@pytest.mark.parametrize(
+    ("item", "said"),
+    [
+        ("controller.horizon=10", "robot.* keys, got 'controller.horizon'"),
+        ("robot.floor_friction=-1", "floor_friction"),
+    ],
+)
+def test_serve_set_errors_name_the_key(item, said):
+    from twin.commands.serve import robot_of_args
+    from twin.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=said):
+        robot_of_args(_parse("serve", ["--set", item]))
+
+
+def test_mirror_set_sits_between_config_and_the_named_options():
+    from twin.commands.mirror import _mirror_config
+
+    argv = ["--robot", "http://127.0.0.1:1", "--set", "controller.horizon=7", "--set", "controller.ts=0.2"]
+    cfg = _mirror_config(_parse("mirror", [*argv, "--ts", "0.4"]))
+    assert cfg.controller.horizon == 7 and cfg.controller.ts == 0.4  # the named option given wins
+    assert _mirror_config(_parse("mirror", argv)).controller.ts == 0.2
+    assert cfg.estimator.source == "odometry"  # a robot has no ground truth: the mirror's default stays
+
+
+def _parse(command, argv):
+    from twin.cli import build_parser
+
+    parser, _ = build_parser(command)
+    return parser.parse_args([command, *argv])

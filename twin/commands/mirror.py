@@ -41,6 +41,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "file from twin calibrate)",
     )
     p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set any configuration key, as for twin run (over --config; the named options given win)",
+    )
+    p.add_argument(
         "--trajectory", default=None, help="reference: lemniscate (default), circle, line, waypoints"
     )
     p.add_argument("--controller", default=None, help="lpv (default) or nominal")
@@ -98,7 +105,9 @@ def run(args: argparse.Namespace) -> Summary:
 
 def _mirror_config(args: argparse.Namespace) -> Any:
     """The run's configuration: on the robot's odometry, then the profile, the file and the options."""
-    cli = {
+    from twin.commands.run import parse_set
+
+    named = {
         "reference.kind": args.trajectory,
         "controller.kind": args.controller,
         "run.duration": args.duration,
@@ -108,8 +117,9 @@ def _mirror_config(args: argparse.Namespace) -> Any:
         "run.seed": args.seed,
         "reference.x0": list(args.x0) if args.x0 is not None else None,
     }
+    cli = {**parse_set(args.set), **{k: v for k, v in named.items() if v is not None}}
     # a robot has no ground truth: the control stack sees its odometry, with no injected error by default;
-    # precedence: these defaults < the profile < the TOML file < command-line options
+    # precedence: these defaults < the profile < the TOML file < --set < the named options given
     base = {"estimator.source": "odometry", "estimator.noise": 0.0}
     if args.profile is not None:
         from twin.experiments.profiles import resolve_with_profile

@@ -76,6 +76,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "(default: the nominal robot)",
     )
     p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="robot.KEY=VALUE",
+        help="set a key of the served robot's [robot] table over the profile, e.g. --set robot.floor=0.6 "
+        "(TOML value; repeatable; the perturbation options below win)",
+    )
+    p.add_argument(
         "--floor-friction", type=float, default=None, help="floor's sliding friction (over the profile's)"
     )
     p.add_argument(
@@ -132,10 +140,18 @@ def robot_of_args(args: argparse.Namespace) -> tuple[RobotParams, Perturbation]:
     rf = None if args.roller_friction is None else in_range("--roller-friction", args.roller_friction, lo, hi)
     s = in_range("--wheel-radius-scale", args.wheel_radius_scale, 0.5, 2.0)
     params, floor = ROBOTINO4, None
-    if getattr(args, "profile", None) is not None:
+    sets = getattr(args, "set", None) or []
+    if getattr(args, "profile", None) is not None or sets:
+        from twin.commands.run import parse_set
         from twin.experiments.profiles import load_profile, robot_of
+        from twin.schema import set_dotted
 
-        params, floor = robot_of(load_profile(args.profile))
+        profile = load_profile(args.profile) if getattr(args, "profile", None) is not None else {}
+        for key, value in parse_set(sets).items():
+            if not key.startswith("robot."):
+                raise ConfigError(f"twin serve --set takes the served robot's robot.* keys, got {key!r}")
+            set_dotted(profile, key, value)
+        params, floor = robot_of(profile)
     if rf is not None:  # a wheel's own roller friction wins over the robot's: set it on every wheel
         params = replace(params, wheels=tuple(replace(w, roller_friction=rf) for w in params.wheels))
     return params, Perturbation(floor_friction=floor if ff is None else ff, roller_friction=rf,
@@ -420,6 +436,8 @@ def _child_argv(args: argparse.Namespace, port: int, duration: float | None) -> 
             argv += [opt, v if isinstance(v, str) else repr(float(v))]
     for f in getattr(args, "fault", []) or []:
         argv += ["--fault", f]
+    for item in getattr(args, "set", []) or []:
+        argv += ["--set", item]
     if args.laser:
         argv.append("--laser")
     return argv
