@@ -1,14 +1,20 @@
 """``estimator.source = "markers"``: odometry and the gyro fused with the camera's marker fixes by an EKF.
 
-`PoseEKF` holds the pose (x, y, θ) and its covariance. Between samples it predicts with the robot's
-odometry (the translation it counted, turned by the filter's heading) and the gyro's turn (trapezoid of
-the yaw rate), its covariance growing with the distance travelled and the angle turned
-(`MarkerParams.odometry_sigma`, ``heading_sigma``) and with time (``position_walk``, ``heading_walk``).
+`PoseEKF` holds the pose (x, y, θ), the odometry's scale error k and the gyro's scale error g, and their
+covariance. Between samples it predicts with the robot's odometry (the translation it counted, times
+1 + k, turned by the filter's heading) and the gyro's turn (trapezoid of the yaw rate, times 1 + g). The
+odometry's error is mostly a scale (wheels rolling on another radius than the odometry assumes: the lab's
+5 cm per metre, the gyro's 2° in 10 s of turning), so it is carried as the two states with their measured
+drift as prior σ (`MarkerParams.odometry_sigma`, ``heading_sigma``): between fixes the pose's σ grows
+linearly with the distance driven and the angle turned, as the error does, and the fixes teach the filter
+the scales. White noise on top: per √metre driven (``odometry_walk``) and per √second (``position_walk``,
+``heading_walk``), the scale's own drift (``scale_walk``).
 A fix (`twin.markers.Fix`) updates it at the frame's time: the filter keeps its recent states and replays
 the odometry since, so a fix that arrives `MarkerParams.latency` late corrects the present as a real
 pipeline's would. A fix whose Mahalanobis distance exceeds ``innovation_gate`` is rejected (five in a
 row are taken: the filter, not the camera, is then the one that is lost). With no marker in view it runs
-on odometry alone and its covariance grows; `MarkerEstimator.report` says how long the longest gap was.
+on odometry alone and its covariance grows; `MarkerEstimator.report` says how long the longest gap was
+and how often the true error was inside the reported 2σ (its consistency).
 
 `MarkerEstimator` renders the robot's camera (`twin.camera.CameraRenderer`, plain) at
 `MarkerParams.fix_rate` from the simulated plant's state and hands the MPC the filter's pose.
@@ -31,6 +37,10 @@ HISTORY = 64
 """Filter states kept for late fixes (64 samples: 3.2 s at the default 0.05-s PID period)."""
 FORCED_AFTER = 5
 """Consecutive gated fixes after which the next is taken anyway."""
+STATES = 5
+"""x, y [m], θ [rad], the odometry's scale error k and the gyro's g [-]."""
+H = np.eye(3, STATES)
+"""A fix observes the pose."""
 
 
 def _wrap(a: float) -> float:
@@ -38,12 +48,15 @@ def _wrap(a: float) -> float:
 
 
 class PoseEKF:
-    """Extended Kalman filter on (x, y [m], θ [rad]) with delayed fixes (see the module docstring)."""
+    """Extended Kalman filter on (x, y [m], θ [rad], k, g [-]) with delayed fixes (see the module
+    docstring). ``pose`` and ``covariance`` are the pose's start; k and g start at 0 with their prior σ."""
 
     def __init__(self, pose: np.ndarray, covariance: np.ndarray, params: MarkerParams = MARKERS) -> None:
         self.params = params
-        self.x = np.asarray(pose, dtype=float).copy()
-        self.P = np.asarray(covariance, dtype=float).copy()
+        self.x = np.concatenate([np.asarray(pose, dtype=float), [0.0, 0.0]])
+        self.P = np.zeros((STATES, STATES))
+        self.P[:3, :3] = np.asarray(covariance, dtype=float)
+        self.P[3, 3], self.P[4, 4] = params.odometry_sigma**2, params.heading_sigma**2
         self.t = 0.0
         # (t, x, P, increment that led here: (dx, dy robot frame [m], dθ [rad], dt [s]))
         self.history: deque[tuple[float, np.ndarray, np.ndarray, tuple | None]] = deque(maxlen=HISTORY)
@@ -51,18 +64,32 @@ class PoseEKF:
         self.gated = 0
         self.rejected = 0
 
+    @property
+    def pose(self) -> np.ndarray:
+        """(x, y [m], θ [rad])."""
+        return self.x[:3].copy()
+
     def _predict(self, x: np.ndarray, P: np.ndarray, inc: tuple) -> tuple[np.ndarray, np.ndarray]:
         dx, dy, dth, dt = inc
         p = self.params
-        mid = x[2] + 0.5 * dth
-        c, s = math.cos(mid), math.sin(mid)
-        wx, wy = c * dx - s * dy, s * dx + c * dy
-        xn = np.array([x[0] + wx, x[1] + wy, x[2] + dth])
-        F = np.array([[1.0, 0.0, -wy], [0.0, 1.0, wx], [0.0, 0.0, 1.0]])
+        s, gam = 1.0 + x[3], 1.0 + x[4]
+        turn = gam * dth
+        mid = x[2] + 0.5 * turn
+        c, sn = math.cos(mid), math.sin(mid)
+        ux, uy = c * dx - sn * dy, sn * dx + c * dy  # the odometry's translation in the world
+        wx, wy = s * ux, s * uy
+        xn = x.copy()
+        xn[0] += wx
+        xn[1] += wy
+        xn[2] += turn
+        F = np.eye(STATES)
+        F[0, 2], F[1, 2] = -wy, wx
+        F[0, 3], F[1, 3] = ux, uy
+        F[0, 4], F[1, 4] = -0.5 * dth * wy, 0.5 * dth * wx
+        F[2, 4] = dth
         dist = math.hypot(dx, dy)
-        st = (p.odometry_sigma * dist) ** 2 + p.position_walk**2 * dt
-        sh = (p.heading_sigma * abs(dth)) ** 2 + p.heading_walk**2 * dt
-        Q = np.diag([st, st, sh])
+        st = p.odometry_walk**2 * dist + p.position_walk**2 * dt
+        Q = np.diag([st, st, p.heading_walk**2 * dt, p.scale_walk**2 * dist, 0.0])
         return xn, F @ P @ F.T + Q
 
     def predict(self, t: float, dx: float, dy: float, dth: float) -> None:
@@ -80,18 +107,19 @@ class PoseEKF:
         if idx is None:
             return False
         _, x, P, _ = hist[idx]
-        nu = np.asarray(z, dtype=float) - x
+        nu = np.asarray(z, dtype=float) - x[:3]
         nu[2] = _wrap(float(nu[2]))
-        S = P + R
+        R = self.params.fix_inflation * np.asarray(R, dtype=float)
+        S = P[:3, :3] + R
         d2 = float(nu @ np.linalg.solve(S, nu))
         if d2 > self.params.innovation_gate and self.gated < FORCED_AFTER:
             self.gated += 1
             self.rejected += 1
             return False
         self.gated = 0
-        K = P @ np.linalg.inv(S)
+        K = P[:, :3] @ np.linalg.inv(S)
         x = x + K @ nu
-        ikh = np.eye(3) - K
+        ikh = np.eye(STATES) - K @ H
         P = ikh @ P @ ikh.T + K @ R @ K.T  # Joseph form: stays symmetric positive definite
         replay = [h[3] for h in hist[idx + 1 :]]
         times = [h[0] for h in hist[idx + 1 :]]
@@ -149,6 +177,7 @@ class MarkerEstimator:
         self.render_time = 0.0
         self.trace: list[tuple[float, float, float, float]] = []  # (t, σx, σy, σθ)
         self.track: list[np.ndarray] = []  # (t, filter x, y, θ, true x, y, θ): for the figure, never fed back
+        self.consistency: list[tuple[float, float]] = []  # (position, pose) NEES per sample, never fed back
         self._last: tuple[float, np.ndarray, float] | None = None  # (t, odometry pose, gyro z)
 
     # ------------------------------------------------------------------------------------- observer
@@ -188,7 +217,7 @@ class MarkerEstimator:
             w0 = time.perf_counter()
             d = self.plant.data
             img = self.renderer.frame(d.qpos, d.mocap_pos, d.mocap_quat)
-            fix = self.localizer.fix(img, t, prior=self.ekf.x)
+            fix = self.localizer.fix(img, t, prior=self.ekf.pose)
             self.render_time += time.perf_counter() - w0
             self.frames += 1
             if fix is not None:
@@ -201,10 +230,17 @@ class MarkerEstimator:
             if self.ekf.update(fix.t, z, fix.covariance):
                 self.applied += 1
                 self.fixes.append(fix)
-        sd = np.sqrt(np.diag(self.ekf.P))
+        P = self.ekf.P
+        sd = np.sqrt(np.diag(P))
         self.trace.append((t, float(sd[0]), float(sd[1]), float(sd[2])))
         truth = self.plant.pose()
-        self.track.append(np.array([t, *self.ekf.x, truth.x, truth.y, truth.theta]))
+        pose = self.ekf.pose
+        self.track.append(np.array([t, *pose, truth.x, truth.y, truth.theta]))
+        e = pose - np.array([truth.x, truth.y, truth.theta])
+        e[2] = _wrap(float(e[2]))
+        self.consistency.append(
+            (float(e[:2] @ np.linalg.solve(P[:2, :2], e[:2])), float(e @ np.linalg.solve(P[:3, :3], e)))
+        )
 
     # ------------------------------------------------------------------------------------ estimate
     def reset(self) -> None:
@@ -212,22 +248,30 @@ class MarkerEstimator:
 
     def estimate(self, truth: Any, odometry: np.ndarray, heading_hint: float | None = None) -> Estimate:
         """The filter's pose (x, y, θ), θ on the branch nearest ``heading_hint``; no injected error."""
-        pose = self.ekf.x.copy()
+        pose = self.ekf.pose
         if heading_hint is not None:
             pose[2] = unwrap_near(float(pose[2]), heading_hint)
         return Estimate(pose=pose, source_pose=pose.copy(), error=np.zeros(3))
 
     def report(self) -> dict[str, Any]:
-        """Fix count, the longest time without one [s], frames rendered, their cost and the final σ."""
+        """Fix count, the longest time without one [s], frames rendered, their cost, the final σ, the
+        scales learnt, and the filter's consistency against the truth: ``within_2sigma`` the fraction of
+        samples whose true position error is inside the reported 2σ ellipse (86.5 % for a consistent
+        filter: χ²(2) ≤ 4), ``nees`` the mean normalised pose error squared (3 for a consistent one)."""
         times = [0.0] + [f.t for f in self.fixes] + ([self.trace[-1][0]] if self.trace else [])
         gap = float(np.max(np.diff(times))) if len(times) > 1 else 0.0
         sd = np.sqrt(np.diag(self.ekf.P))
+        nees = np.array(self.consistency).reshape(-1, 2)
         return {
             "fixes": self.applied,
             "fixes_rejected": self.ekf.rejected,
             "max_gap": gap,
             "frames": self.frames,
             "render_detect_s": self.render_time,
-            "sigma_final": [float(v) for v in sd],
+            "sigma_final": [float(v) for v in sd[:3]],
             "sigma_max": [float(max(r[i] for r in self.trace)) for i in (1, 2, 3)] if self.trace else None,
+            "odometry_scale": float(1.0 + self.ekf.x[3]),
+            "gyro_scale": float(1.0 + self.ekf.x[4]),
+            "within_2sigma": float(np.mean(nees[:, 0] <= 4.0)) if len(nees) else None,
+            "nees": float(np.mean(nees[:, 1])) if len(nees) else None,
         }

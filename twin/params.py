@@ -434,9 +434,25 @@ class MarkerParams:
         reprojection_gate: A marker whose corners reproject worse than this RMS in [px] after the pose fit
             is an outlier and is dropped (the fit is redone without it).
         innovation_gate: Mahalanobis distance² beyond which the filter rejects a fix (χ²(3), 99.9 %).
-        odometry_sigma: Odometry's translation error per metre travelled [m/m] (1σ; the lab's 5 cm/m).
-        heading_sigma: Heading error per radian turned [rad/rad] (1σ; gyro scale ±2 % before calibration).
-        heading_walk: Heading random walk of the gyro in [rad/√s] (1σ; the MPU6050's noise density).
+        fix_inflation: Factor on a fix's covariance in the filter [-]: consecutive frames see the same
+            markers from nearly the same place, so their errors are alike (frame-to-frame correlation
+            0.3-0.7 over 2 s); on the lab task the mean of 2-4 s of fixes had 2.5-3.1 × the variance the
+            fixes' own covariances give it (one fix alone is inside its covariance: χ² 0.8 of 3).
+        odometry_sigma: σ of the odometry's scale error [m/m], the prior of the filter's scale state (the
+            odometry's error is a scale, not white noise: wheels that roll on another radius than it
+            assumes): the paper's lab drift, 5 cm per metre in X and in Y
+            (`twin.calibration.drift.PAPER_DRIFT`; the nominal twin under-reads by 3.9-4.2 %).
+        heading_sigma: σ of the gyro's scale error [rad/rad], the prior of the filter's gyro-scale state:
+            the lab's 2° after 10 s at 0.5 rad/s (`PAPER_DRIFT`), 2° over 5 rad.
+        odometry_walk: White translation noise of the odometry in [m/√m] per axis (1σ): what is left of
+            the twin's odometry error on the paper's lemniscate once its scale is fitted (2.7-3.5 mm/√m
+            over 1-10 s).
+        scale_walk: Random walk of the odometry's scale in [1/√m] (1σ): load and floor change it along a
+            run; 0.005 lets it move 1.6 % in 10 m.
+        heading_walk: Heading random walk of the gyro's turn in [rad/√s] (1σ): the yaw rate sampled at
+            the 20-Hz PID period carries the rollers' vibration, and its trapezoid wanders off the true
+            heading by 2.4 mrad/√s on the twin's lemniscate (0.1-1 s; the MPU6050's own noise density,
+            0.09 mrad/√s, is far below).
         position_walk: Position random walk in [m/√s] (1σ; a robot at rest is not perfectly still).
     """
 
@@ -449,9 +465,12 @@ class MarkerParams:
     corner_sigma: float = 0.3
     reprojection_gate: float = 2.0
     innovation_gate: float = 16.27
+    fix_inflation: float = 4.0
     odometry_sigma: float = 0.05
-    heading_sigma: float = 0.02
-    heading_walk: float = 0.001
+    heading_sigma: float = math.radians(2.0) / 5.0
+    odometry_walk: float = 0.003
+    scale_walk: float = 0.005
+    heading_walk: float = 0.0024
     position_walk: float = 0.001
 
 
