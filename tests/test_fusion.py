@@ -13,15 +13,20 @@ import pytest
 
 from twin.experiments import ExperimentConfig, run_experiment
 from twin.fusion import PoseEKF
+from twin.params import MARKERS
 
 LAB = {"world": {"load": "lab"}, "reference.kind": "plan", "reference.goal": [3.2, 3.15, 1.5708],
        "estimator.source": "markers"}  # fmt: skip
 
 
+@pytest.fixture(scope="module")
+def lab_run():
+    return run_experiment(ExperimentConfig().with_overrides(LAB)).summary
+
+
 @pytest.mark.slow
-def test_lab_task_on_markers():
-    res = run_experiment(ExperimentConfig().with_overrides(LAB))
-    s = res.summary
+def test_lab_task_on_markers(lab_run):
+    s = lab_run
     est = s["estimation"]
     assert s["collisions"] == 0 and s["reached_goal"]
     assert est["rms_position"] <= 0.03, est
@@ -80,3 +85,59 @@ def test_covered_marker_drops_fixes_and_sigma_grows():
     assert np.all(t_fix < 6.0), t_fix[t_fix >= 6.0]  # none once the box covers both markers
     sx = lambda t: trace[np.argmin(np.abs(trace[:, 0] - t)), 1]  # noqa: E731
     assert sx(9.9) > 1.5 * sx(5.0), (sx(5.0), sx(9.9))
+
+
+@pytest.mark.slow
+def test_filter_is_consistent_on_the_lab_task(lab_run):
+    # the σ the filter reports is the error it has: over the lab task the true position error lies inside
+    # the reported 2σ ellipse for at least 80 % of the samples (a consistent filter: 86.5 %, χ²(2) ≤ 4)
+    # and not for all of them (≤ 99.5 %: a σ inflated into uselessness would pass the lower bound alone);
+    # the mean NEES of the pose is within a factor 2 of χ²(3)'s mean 3 (measured: 96.8 %, 1.45)
+    est = lab_run["estimation"]
+    assert 0.80 <= est["within_2sigma"] <= 0.995, est
+    assert 1.5 <= est["nees"] * 2 and est["nees"] <= 6.0, est
+    # it learnt the odometry's scale: the nominal twin's odometry under-reads by 3.9-4.2 % (README)
+    assert est["odometry_scale"] == pytest.approx(1.04, abs=0.01), est
+
+
+def test_process_noise_from_the_measured_drift():
+    # the priors are the lab's drift figures (twin.calibration.drift.PAPER_DRIFT): 5 cm per metre, 2° after
+    # 10 s at 0.5 rad/s; between fixes the σ then grows linearly with the distance (a scale error), not
+    # with its square root (white noise, which under-stated a 3-s gap's 4-cm error as 1 cm)
+    from twin.calibration.drift import PAPER_DRIFT
+
+    assert MARKERS.odometry_sigma == pytest.approx(PAPER_DRIFT["x_cm_per_m"] / 100.0)
+    assert MARKERS.heading_sigma == pytest.approx(math.radians(PAPER_DRIFT["rotation_deg"]) / (10.0 * 0.5))
+    ekf = PoseEKF(np.zeros(3), np.zeros((3, 3)))
+    sx = {}
+    for k in range(1, 201):  # 2 m straight ahead in 1-cm steps at 0.3 m/s
+        ekf.predict(k * 0.01 / 0.3, 0.01, 0.0, 0.0)
+        if k in (100, 200):
+            sx[k] = math.sqrt(ekf.P[0, 0])
+    assert sx[100] == pytest.approx(0.05, rel=0.05)  # 5 cm after 1 m
+    assert sx[200] / sx[100] == pytest.approx(2.0, rel=0.05)
+    # a quarter turn on the spot: the heading's σ is the gyro's scale σ times the angle, plus its walk
+    ekf = PoseEKF(np.zeros(3), np.zeros((3, 3)))
+    for k in range(1, 101):
+        ekf.predict(0.05 * k, 0.0, 0.0, 0.5 * math.pi / 100)
+    expect = math.hypot(MARKERS.heading_sigma * 0.5 * math.pi, MARKERS.heading_walk * math.sqrt(5.0))
+    assert math.sqrt(ekf.P[2, 2]) == pytest.approx(expect, rel=1e-6)
+
+
+@pytest.mark.slow
+def test_box_world_lemniscate_on_markers():
+    # the paper's scenario in the box world with its four wall markers: every one of them gives fixes
+    # during the lemniscate, 0 collisions. Bound on the estimate's RMS, derived: before the first marker
+    # (5.7 s, 1.7 m driven) the filter has the odometry alone, whose 4.2 % scale error grows linearly to
+    # ≈ 7 cm: 7/√3 cm RMS over 5.7 of 45 s is 1.4 cm; the two later 6-s gaps (2.2 m) with the scale learnt
+    # to ~1 % add 2.2/√3 cm over 12 of 45 s, 0.7 cm; the fixes' own ~0.5 cm: √(1.4² + 0.7² + 0.5²) = 1.6 cm,
+    # bound 2.5 cm (measured 1.8 cm; with the σ of the earlier white-noise filter 3.1 cm)
+    cfg = ExperimentConfig().with_overrides({"world": {"load": "box"}, "estimator.source": "markers"})
+    built = []
+    s = run_experiment(cfg, on_build=lambda exp, rec: built.append(exp)).summary
+    est = s["estimation"]
+    seen = {i for f in built[0].estimator.fixes for i in f.ids}
+    assert seen == {20, 21, 22, 23}, seen
+    assert s["collisions"] == 0 and s["constraints"]["position_violation"] == 0.0
+    assert est["rms_position"] <= 0.025, est
+    assert est["within_2sigma"] >= 0.7, est  # measured 80.7 %

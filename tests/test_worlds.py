@@ -193,3 +193,25 @@ def test_footprints_match_the_scene_geoms():
         d = mujoco.mj_ray(model, data, o, v, None, 1, -1, np.zeros(1, dtype=np.int32))
         hit = o[:2] + d * v[:2]
         assert shapely.distance(Point(hit), fp.exterior) < 1e-9
+
+
+def test_box_world_markers_stand_beyond_the_ir_reach():
+    # one board with one marker on each side, facing in, outside the box by more than what the IR sensors
+    # of a robot whose centre is in the box can reach (chassis radius + the sensor's 0.41-m cut-off), so
+    # the paper's run in the box sees them only through its camera
+    from shapely.ops import nearest_points
+
+    from twin.sensors import IR
+
+    w = load_world("box")
+    reach = P.body_radius + IR.out_of_range
+    inside = shapely.box(*w.bounds)
+    assert len(w.obstacles) == 4 and len(w.markers) == 4
+    for ob in w.obstacles:
+        assert ob.footprint().distance(inside) > reach
+    for m in w.markers:
+        at = Point(m.position[:2])
+        near = nearest_points(inside, at)[0]
+        d = np.array([near.x - at.x, near.y - at.y])
+        assert np.dot(d / np.linalg.norm(d), [math.cos(m.yaw), math.sin(m.yaw)]) > 0.999  # faces in
+        assert min(ob.footprint().distance(at) for ob in w.obstacles) < 1e-9  # on a board's face

@@ -315,10 +315,11 @@ class MarkerFollowReference(FollowReference):
     "marker"``): an observer of the follower's experiment that renders the follower's camera in the
     fleet's model every 1 / `twin.params.MARKERS` ``fix_rate`` s, finds the leader by the marker on its
     back (`twin.follow.LeaderTracker`) and, the detection's latency later, puts the leader's pose (the
-    follower's own pose then composed with the relative fix) on the trail. ``fixes`` and ``frames``
-    count what it saw."""
+    follower's own estimated pose then composed with the relative fix) on the trail. The follower's pose
+    is what the robot itself has: the estimate its MPC last saw, carried to the frame's time by its
+    odometry since (`pose_now`), never the truth. ``fixes`` and ``frames`` count what it saw."""
 
-    reads = frozenset({"truth"})
+    reads = frozenset({"odometry"})
 
     def __init__(self, start: np.ndarray, leader_start: np.ndarray, duration: float, s: ScenarioConfig,
                  fleet: Any, follower: str, leader_radius: float, params: Any) -> None:  # fmt: skip
@@ -349,13 +350,28 @@ class MarkerFollowReference(FollowReference):
             ) from None
         self.fixes = self.frames = 0
         self._relative: np.ndarray | None = None
+        self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (estimate, odometry) at the last step
+
+    def pose_now(self, sample: Any) -> np.ndarray | None:
+        """The follower's own pose estimate at ``sample.t``: its MPC's last estimate moved on by the
+        odometry's motion since that step (None before the first step)."""
+        from twin.follow import compose, invert
+
+        odo = sample.readings.odometry.as_array()
+        if sample.step is not None and np.all(np.isfinite(sample.estimate)):
+            self._anchor = (np.asarray(sample.estimate, dtype=float).copy(), odo.copy())
+        if self._anchor is None:
+            return None
+        est, odo0 = self._anchor
+        return compose(est, compose(invert(odo0), odo))
 
     def on_sample(self, sample: Any) -> None:
         from twin.follow import compose
 
         t = sample.t
         self._now = t
-        if t + 1e-9 >= self._next_send and sample.readings.truth is not None:
+        me = self.pose_now(sample)
+        if t + 1e-9 >= self._next_send and me is not None:
             d = self.fleet.data
             image = self.renderer.frame(d.qpos, d.mocap_pos, d.mocap_quat)
             self.frames += 1
@@ -363,7 +379,7 @@ class MarkerFollowReference(FollowReference):
             self._relative = rel
             if rel is not None:
                 self.fixes += 1
-                self._pending.append((t, compose(sample.readings.truth.as_array(), rel)))
+                self._pending.append((t, compose(me, rel)))
             self._next_send += self.period
         while self._pending and self._pending[0][0] + self.latency <= t + 1e-9:
             self._arrive(*self._pending.pop(0))
