@@ -315,9 +315,12 @@ class MarkerFollowReference(FollowReference):
     "marker"``): an observer of the follower's experiment that renders the follower's camera in the
     fleet's model every 1 / `twin.params.MARKERS` ``fix_rate`` s, finds the leader by the marker on its
     back (`twin.follow.LeaderTracker`) and, the detection's latency later, puts the leader's pose (the
-    follower's own estimated pose then composed with the relative fix) on the trail. The follower's pose
-    is what the robot itself has: the estimate its MPC last saw, carried to the frame's time by its
-    odometry since (`pose_now`), never the truth. ``fixes`` and ``frames`` count what it saw."""
+    follower's own pose then composed with the relative fix) on the trail. The follower's pose is what
+    the robot itself has, never the truth: the trail is kept in its odometry's frame (smooth: a
+    localisation that jumps by its error every MPC step would shake the trail and its speed), and handed
+    out in the frame of its estimate, through the estimate its MPC last saw and the odometry then
+    (`to_estimate`), as a robot tracks locally in its odometry and globally in its map. ``fixes`` and
+    ``frames`` count what it saw."""
 
     reads = frozenset({"odometry"})
 
@@ -352,26 +355,26 @@ class MarkerFollowReference(FollowReference):
         self._relative: np.ndarray | None = None
         self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (estimate, odometry) at the last step
 
-    def pose_now(self, sample: Any) -> np.ndarray | None:
-        """The follower's own pose estimate at ``sample.t``: its MPC's last estimate moved on by the
-        odometry's motion since that step (None before the first step)."""
+    def to_estimate(self) -> np.ndarray:
+        """The transform (x, y, θ) from the follower's odometry frame to its estimate's: its MPC's last
+        estimate composed with the inverse of the odometry then (identity before the first step: both
+        start at the start pose)."""
         from twin.follow import compose, invert
 
-        odo = sample.readings.odometry.as_array()
-        if sample.step is not None and np.all(np.isfinite(sample.estimate)):
-            self._anchor = (np.asarray(sample.estimate, dtype=float).copy(), odo.copy())
         if self._anchor is None:
-            return None
-        est, odo0 = self._anchor
-        return compose(est, compose(invert(odo0), odo))
+            return np.zeros(3)
+        est, odo = self._anchor
+        return compose(est, invert(odo))
 
     def on_sample(self, sample: Any) -> None:
         from twin.follow import compose
 
         t = sample.t
         self._now = t
-        me = self.pose_now(sample)
-        if t + 1e-9 >= self._next_send and me is not None:
+        odo = sample.readings.odometry.as_array()
+        if sample.step is not None and np.all(np.isfinite(sample.estimate)):
+            self._anchor = (np.asarray(sample.estimate, dtype=float).copy(), odo.copy())
+        if t + 1e-9 >= self._next_send:
             d = self.fleet.data
             image = self.renderer.frame(d.qpos, d.mocap_pos, d.mocap_quat)
             self.frames += 1
@@ -379,7 +382,7 @@ class MarkerFollowReference(FollowReference):
             self._relative = rel
             if rel is not None:
                 self.fixes += 1
-                self._pending.append((t, compose(me, rel)))
+                self._pending.append((t, compose(odo, rel)))  # the leader in the odometry's frame
             self._next_send += self.period
         while self._pending and self._pending[0][0] + self.latency <= t + 1e-9:
             self._arrive(*self._pending.pop(0))
@@ -398,6 +401,10 @@ class MarkerFollowReference(FollowReference):
         lx, ly = last[0] + ahead * math.cos(last[2]), last[1] + ahead * math.sin(last[2])
         face = np.arctan2(ly - out[:, 1], lx - out[:, 0])
         out[:, 2] += (face - out[:, 2] + math.pi) % (2 * math.pi) - math.pi
+        tx, ty, tth = self.to_estimate()
+        c, sn = math.cos(tth), math.sin(tth)
+        x, y = out[:, 0].copy(), out[:, 1].copy()
+        out[:, 0], out[:, 1], out[:, 2] = tx + c * x - sn * y, ty + sn * x + c * y, out[:, 2] + tth
         return out
 
 
