@@ -83,6 +83,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="set a key of the served robot's [robot] table over the profile, e.g. --set robot.floor=0.6 "
         "(TOML value; repeatable; the perturbation options below win)",
     )
+    _perturbation_arguments(p)
+
+
+def _perturbation_arguments(p: argparse.ArgumentParser) -> None:
+    """The served robot's perturbations over its profile, its faults, sensors and live stream."""
     p.add_argument(
         "--floor-friction", type=float, default=None, help="floor's sliding friction (over the profile's)"
     )

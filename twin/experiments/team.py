@@ -348,9 +348,9 @@ class MarkerFollowReference(FollowReference):
     """`FollowReference` with the leader's poses from the follower's own camera (``leader_source =
     "marker"``): an observer of the follower's experiment that renders the follower's camera in the
     fleet's model every 1 / `twin.params.MARKERS` ``fix_rate`` s, finds the leader by the marker on its
-    back (`twin.estimation.follow.LeaderTracker`) and, the detection's latency later, puts the leader's pose (the
-    follower's own pose then composed with the relative fix) on the trail. The follower's pose is what
-    the robot itself has, never the truth: the trail is kept in its odometry's frame (smooth: a
+    back (`twin.estimation.follow.LeaderTracker`) and, the detection's latency later, puts the leader's
+    pose (the follower's own pose then composed with the relative fix) on the trail. The follower's pose
+    is what the robot itself has, never the truth: the trail is kept in its odometry's frame (smooth: a
     localisation that jumps by its error every MPC step would shake the trail and its speed), and handed
     out in the frame of its estimate, through the estimate its MPC last saw and the odometry then
     (`to_estimate`), as a robot tracks locally in its odometry and globally in its map. ``fixes`` and
