@@ -12,8 +12,8 @@ the scales. White noise on top: per √metre driven (``odometry_walk``) and per 
 A fix (`twin.estimation.markers.Fix`) updates it at the frame's time: the filter keeps its recent states
 and replays the odometry since, so a fix that arrives `MarkerParams.latency` late corrects the present
 as a real pipeline's would. A fix whose Mahalanobis distance exceeds ``innovation_gate`` is rejected
-(five in a row are taken: the filter, not the camera, is then the one that is lost). With no marker in view it runs
-on odometry alone and its covariance grows; `MarkerEstimator.report` says how long the longest gap was
+(five in a row are taken: the filter, not the camera, is then the one that is lost). With no marker in
+view it runs on odometry alone and its covariance grows; `MarkerEstimator.report` says how long the longest gap was
 and how often the true error was inside the reported 2σ (its consistency).
 
 `MarkerEstimator` renders the robot's camera (`twin.robot.camera.CameraRenderer`, plain) at
