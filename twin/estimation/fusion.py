@@ -9,12 +9,12 @@ drift as prior σ (`MarkerParams.odometry_sigma`, ``heading_sigma``): between fi
 linearly with the distance driven and the angle turned, as the error does, and the fixes teach the filter
 the scales. White noise on top: per √metre driven (``odometry_walk``) and per √second (``position_walk``,
 ``heading_walk``), the scale's own drift (``scale_walk``).
-A fix (`twin.estimation.markers.Fix`) updates it at the frame's time: the filter keeps its recent states
-and replays the odometry since, so a fix that arrives `MarkerParams.latency` late corrects the present
-as a real pipeline's would. A fix whose Mahalanobis distance exceeds ``innovation_gate`` is rejected
-(five in a row are taken: the filter, not the camera, is then the one that is lost). With no marker in
-view it runs on odometry alone and its covariance grows; `MarkerEstimator.report` says how long the longest gap was
-and how often the true error was inside the reported 2σ (its consistency).
+A fix (`twin.estimation.markers.Fix`) updates it at the frame's time: the filter keeps its recent states and
+replays the odometry since, so a fix that arrives `MarkerParams.latency` late corrects the present as a real
+pipeline's would. A fix whose Mahalanobis distance exceeds ``innovation_gate`` is rejected (five in a row
+are taken: the filter, not the camera, is then the one that is lost). With no marker in view it runs on
+odometry alone and its covariance grows; `MarkerEstimator.report` says how long the longest gap was and how
+often the true error was inside the reported 2σ (its consistency).
 
 `MarkerEstimator` renders the robot's camera (`twin.robot.camera.CameraRenderer`, plain) at
 `MarkerParams.fix_rate` from the simulated plant's state and hands the MPC the filter's pose.
