@@ -10,8 +10,14 @@ repeated (best of ``--repeat``; the machine is shared):
              no observer)
   default    the same with the fault monitor and tolerance on (as `twin run` has them)
   logging    default plus a `RunRecorder` writing the run folder (CSV, plans, summary)
-Ratios are to raw C of each variant's own steps. Time shares of the logged run: physics (the plant's steps),
-control (MPC solves + wheel PID), sampling (reading the robot and building rows), bookkeeping (the rest).
+default and logging run the same physics steps (the recorder only reads): their recorded controls and
+final states are checked equal bit for bit. bare runs as many steps of the same model, but its controls
+differ in the last digits (printed: without the fault tolerance the MPC's QP lacks the wheel-speed rows,
+and OSQP's iterates move by ~1e-7), so it replays its own; the C work is the same. Every ratio divides the
+variant's best by ONE raw-C best, the minimum over every replay of every variant and repeat (a per-variant
+minimum would let the replay's luck move the ratios apart; each variant's own is printed too).
+Time shares of the logged run: physics (the plant's steps), control (MPC solves + wheel PID), sampling
+(reading the robot and building rows), bookkeeping (the rest).
 Then ``twin run``'s wall time in a fresh interpreter (the paper's default scenario, run folder, figures and
 rerun recording written; and with ``--no-record``), and the CLI's start-up. Targets: default <= 1.15x,
 logging <= 1.25x raw C.
@@ -34,6 +40,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+import twin
 from twin.experiments import ExperimentConfig, RunRecorder, build
 
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -140,12 +147,22 @@ def main(argv: list[str] | None = None) -> int:
     }
     walls: dict[str, list[float]] = {k: [] for k in variants}
     raw: dict[str, list[float]] = {k: [] for k in variants}
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         applied = {k: Applied(c, Path(tmp) / f"rec-{k}" if log else None) for k, (c, log) in variants.items()}
+        ref = applied["default"]
+        log = applied["logging"]
+        if not (np.array_equal(log.ctrl, ref.ctrl) and np.array_equal(log.final, ref.final)):
+            raise RuntimeError("logging: other physics steps than the default run (controls or final state)")
+        if applied["bare"].ctrl.shape != ref.ctrl.shape:
+            raise RuntimeError("bare: another number of physics steps than the default run")
+        bare_ctrl_diff = float(np.max(np.abs(applied["bare"].ctrl - ref.ctrl)))
         checks = {}
         shares = None
+        order = list(variants)
         for i in range(a.repeat):
-            for k, (c, log) in variants.items():
+            for k in order[i % len(order) :] + order[: i % len(order)]:  # each variant first in turn
+                c, log = variants[k]
                 w, same, diff = applied[k].replay()
                 raw[k].append(w)
                 checks[k] = checks.get(k, (True, 0.0))
@@ -163,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
                     }
     simulated = applied["default"].steps * float(applied["default"].model.opt.timestep)
     best = {k: min(v) for k, v in walls.items()}
-    best_raw = {k: min(v) for k, v in raw.items()}
+    best_raw = min(min(v) for v in raw.values())
     out = {
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
@@ -173,12 +190,16 @@ def main(argv: list[str] | None = None) -> int:
         "replay_max_abs_diff": {k: checks[k][1] for k in variants},
         "wall_s": best,
         "raw_c_s": best_raw,
-        "ratio_to_raw_c": {k: best[k] / best_raw[k] for k in variants},
-        "real_time_factor": {k: simulated / best[k] for k in variants}
-        | {"raw C": simulated / best_raw["default"]},
+        "raw_c_s_max": max(max(v) for v in raw.values()),
+        "raw_c_s_each": {k: min(v) for k, v in raw.items()},
+        "bare_ctrl_max_abs_diff": bare_ctrl_diff,
+        "ratio_to_raw_c": {k: best[k] / best_raw for k in variants},
+        "real_time_factor": {k: simulated / best[k] for k in variants} | {"raw C": simulated / best_raw},
         "shares_logging": shares,
         "repeat": a.repeat,
-        "load_average": os.getloadavg()[0],
+        "load_average": [load0, os.getloadavg()[0]],
+        "python": sys.version.split()[0],
+        "twin": str(Path(twin.__file__).parent),
     }
     if a.cli_repeat:
         out["twin_run_s"] = {
@@ -194,18 +215,25 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(
         f"closed loop vs raw C of the same steps, {simulated:.0f} s simulated, best of {a.repeat} "
-        f"interleaved; MuJoCo {mujoco.__version__}, numpy {np.__version__}, "
-        f"load average {out['load_average']:.1f}"
+        f"interleaved; MuJoCo {mujoco.__version__}, numpy {np.__version__}, Python {out['python']}, "
+        f"load average {load0:.2f} at start, {out['load_average'][1]:.2f} at end; twin from {out['twin']}"
     )
     print(
-        f"  {'variant':<8} {'loop [ms]':>9} {'raw C [ms]':>10} {'ratio':>6} {'x real time':>11}"
+        f"  raw C: best {best_raw * 1e3:.1f} ms, worst {out['raw_c_s_max'] * 1e3:.1f} ms over all "
+        f"{a.repeat * len(variants)} replays (every ratio is to the best); default and logging: the same "
+        f"controls and final state bit for bit; bare: {applied['bare'].steps} steps too, controls within "
+        f"{bare_ctrl_diff:.1e}"
+    )
+    print(
+        f"  {'variant':<8} {'loop [ms]':>9} {'ratio':>6} {'x real time':>11} {'own raw C [ms]':>14}"
         "  replay final state"
     )
     for k in variants:
         same = "bit-identical" if checks[k][0] else f"DIFFERS (max {checks[k][1]:.3g})"
         print(
-            f"  {k:<8} {best[k] * 1e3:9.1f} {best_raw[k] * 1e3:10.1f} {out['ratio_to_raw_c'][k]:5.2f}x "
-            f"{out['real_time_factor'][k]:11.1f}  {same} ({applied[k].steps} steps)"
+            f"  {k:<8} {best[k] * 1e3:9.1f} {out['ratio_to_raw_c'][k]:5.2f}x "
+            f"{out['real_time_factor'][k]:11.1f} {out['raw_c_s_each'][k] * 1e3:14.1f}  {same} "
+            f"({applied[k].steps} steps)"
         )
     print("  shares (logging): " + ", ".join(f"{k} {v:.0%}" for k, v in shares.items()))
     for k, v in out.get("twin_run_s", {}).items():
