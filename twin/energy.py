@@ -45,16 +45,26 @@ class EnergyMeter:
         samples: Samples counted (those with torques and wheel speeds).
     """
 
-    def __init__(self, period: float) -> None:
+    def __init__(
+        self, period: float, params: RobotParams = ROBOTINO4, motor: MotorElectrics = MOTOR_ELECTRICS
+    ) -> None:
         self.period = float(period)
         self.energy = 0.0
         self.samples = 0
+        self._gear, self._kt, self._r = params.gear_ratio, motor.torque_constant, motor.resistance
 
     def add(self, torques: np.ndarray | None, wheel_speeds: np.ndarray | None) -> None:
         """Count one sample; a robot that reports no torques or speeds adds nothing."""
         if torques is None or wheel_speeds is None:
             return
-        self.energy += electrical_power(torques, wheel_speeds) * self.period
+        # `electrical_power` on plain floats, operation for operation (numpy sums three values left to
+        # right; max(p, 0.0) keeps a NaN as np.maximum does): its per-call overhead cost more than the sums
+        t0, t1, t2 = np.asarray(torques, dtype=float).tolist()
+        w0, w1, w2 = np.asarray(wheel_speeds, dtype=float).tolist()
+        g, kt = self._gear, self._kt
+        c0, c1, c2 = t0 / kt, t1 / kt, t2 / kt
+        mech = (max(t0 * (g * w0), 0.0) + max(t1 * (g * w1), 0.0)) + max(t2 * (g * w2), 0.0)
+        self.energy += (mech + self._r * ((c0 * c0 + c1 * c1) + c2 * c2)) * self.period
         self.samples += 1
 
 

@@ -47,12 +47,14 @@ def ramp_step(
 ) -> tuple[list[float], float]:
     """The set points after one period ``dt`` [s] of the motor controller's ramp (``ramp`` [rad/s²], the
     three wheels' change scaled together as `twin.sim.Twin` does; None: a step) and the time it ramped."""
-    d = [t - u for t, u in zip(target, u0, strict=True)]
-    big = max(abs(x) for x in d)
+    t0, t1, t2 = target  # three wheels (unpacking checks it); no generators: called every PID period
+    a0, a1, a2 = u0
+    d0, d1, d2 = t0 - a0, t1 - a1, t2 - a2
+    big = max(abs(d0), abs(d1), abs(d2))
     if ramp is None or big == 0.0:
-        return list(target), 0.0
+        return [t0, t1, t2], 0.0
     frac = min(1.0, ramp * dt / big)
-    return [u + x * frac for u, x in zip(u0, d, strict=True)], min(dt, big / ramp)
+    return [a0 + d0 * frac, a1 + d1 * frac, a2 + d2 * frac], min(dt, big / ramp)
 
 
 @dataclass(frozen=True)

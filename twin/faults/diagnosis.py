@@ -401,9 +401,10 @@ class DiagnosisMonitor:
                 if white and noise > self.peaks["noise"]:
                     self.peaks["noise"] = noise
                 hit = white and noise > self.th.noise_threshold and i + 1 not in self._faulty
-                self._slow(
-                    new, "encoder_noise", i + 1, t, hit, noise / math.sqrt(2.0), NOISE_HOLD * self.th.hold
-                )
+                if hit or self._over_since:  # `_slow` does nothing else (a call per wheel and sample)
+                    self._slow(
+                        new, "encoder_noise", i + 1, t, hit, noise / math.sqrt(2.0), NOISE_HOLD * self.th.hold
+                    )
         # yaw regression bank
         if gyro is not None:
             if max(abs(r_model[0]), abs(r_model[1]), abs(r_model[2])) <= SLIP_GATE:
@@ -424,7 +425,9 @@ class DiagnosisMonitor:
                     self.peaks["fit_ratio"] = min(self.peaks["fit_ratio"], errs[best] / self._err[0])
                 for i in range(3):
                     hit = worn[i] > self.th.worn_threshold and best == i and explained
-                    self._slow(new, "worn", i + 1, t, hit and i + 1 not in self._faulty, worn[i])
+                    hit = hit and i + 1 not in self._faulty
+                    if hit or self._over_since:
+                        self._slow(new, "worn", i + 1, t, hit, worn[i])
                 worn_like = (explained and worn[best] > self.th.worn_threshold) or errs[
                     best
                 ] < BIAS_RATIO * self._err[0]
