@@ -79,6 +79,7 @@ class Loop:
     setup_time: float = 0.0
     wall: list[float] = field(default_factory=list)
     osqp_time: list[float] = field(default_factory=list)
+    overhead: list[float] = field(default_factory=list)  # solve()'s wall time - OSQP's own update + solve
     cpu: list[float] = field(default_factory=list)
     iterations: list[int] = field(default_factory=list)
     errors: list[np.ndarray] = field(default_factory=list)
@@ -109,6 +110,7 @@ class Loop:
             self.iterations.append(res.iterations)
             if getattr(res, "solver_time", 0.0):  # OSQP's own update + solve (a baseline may lack it)
                 self.osqp_time.append(res.solver_time)
+                self.overhead.append(res.solve_time - res.solver_time)
         self.fallbacks += not res.solved
         e = self.x - self.ref.sample(t)[0]
         e[2] = wrap_angle(e[2])
@@ -141,6 +143,9 @@ class Loop:
             o = np.array(self.osqp_time) * 1e6
             out["osqp_p50_us"] = float(np.percentile(o, 50))
             out["osqp_p99_us"] = float(np.percentile(o, 99))
+            h = np.array(self.overhead) * 1e6
+            out["overhead_p50_us"] = float(np.percentile(h, 50))
+            out["overhead_p99_us"] = float(np.percentile(h, 99))
         e = np.array(self.errors)
         e = e[int(0.1 * len(e)) :]
         mse = (e**2).mean(axis=0)
@@ -207,8 +212,12 @@ def _lap(controller: str, path: str, hp: int, noisy: bool) -> dict[str, float]:
         if k > 0:
             times.append(res.solve_time)
         du = res.u - u
-        bad = (np.any(res.u > np.array(cfg.u_max) + 1e-6) or np.any(res.u < np.array(cfg.u_min) - 1e-6)
-               or np.any(du > np.array(cfg.du_max) + 1e-6) or np.any(du < np.array(cfg.du_min) - 1e-6))
+        bad = (
+            np.any(res.u > np.array(cfg.u_max) + 1e-6)
+            or np.any(res.u < np.array(cfg.u_min) - 1e-6)
+            or np.any(du > np.array(cfg.du_max) + 1e-6)
+            or np.any(du < np.array(cfg.du_min) - 1e-6)
+        )
         u = res.u
         x = arc_step(x, u, ts)
         bad = bad or np.any(x[:2] < lo - 1e-6) or np.any(x[:2] > hi + 1e-6)
@@ -243,20 +252,27 @@ def compare(as_json: bool) -> int:
         for hp in (5, 10, 20):
             for ctl in controllers:
                 clean, noisy = _lap(ctl, path, hp, False), _lap(ctl, path, hp, True)
-                rows.append({"path": path, "horizon": hp, "controller": ctl, "noise_off": clean,
-                             "paper_noise": noisy})
+                rows.append(
+                    {"path": path, "horizon": hp, "controller": ctl, "noise_off": clean, "paper_noise": noisy}
+                )
     if as_json:
         print(json.dumps({"benchmark": "mpc_compare", "load_average": os.getloadavg()[0], "rows": rows}))
         return 0
-    print("LPV vs NMPC (RTI) vs IPOPT, exact kinematic plant, one lap, Ts = 0.5 s; MSE of the true pose "
-          "[m², m², rad²], solve time of the noise-off lap, violations (noise off / paper noise)")
-    print(f"{'path':<18} {'Hp':>2} {'MPC':<6} {'MSE x':>8} {'MSE y':>8} {'MSE θ':>8} | {'noisy x':>8} "
-          f"{'noisy y':>8} {'noisy θ':>8} | {'p50 µs':>7} {'p99 µs':>7} | viol")
+    print(
+        "LPV vs NMPC (RTI) vs IPOPT, exact kinematic plant, one lap, Ts = 0.5 s; MSE of the true pose "
+        "[m², m², rad²], solve time of the noise-off lap, violations (noise off / paper noise)"
+    )
+    print(
+        f"{'path':<18} {'Hp':>2} {'MPC':<6} {'MSE x':>8} {'MSE y':>8} {'MSE θ':>8} | {'noisy x':>8} "
+        f"{'noisy y':>8} {'noisy θ':>8} | {'p50 µs':>7} {'p99 µs':>7} | viol"
+    )
     for r in rows:
         a, b = r["noise_off"], r["paper_noise"]
-        print(f"{r['path']:<18} {r['horizon']:>2} {r['controller']:<6} {a['mse_x']:8.1e} {a['mse_y']:8.1e} "
-              f"{a['mse_theta']:8.1e} | {b['mse_x']:8.1e} {b['mse_y']:8.1e} {b['mse_theta']:8.1e} | "
-              f"{a['p50_us']:7.0f} {a['p99_us']:7.0f} | {a['violations']}/{b['violations']}")
+        print(
+            f"{r['path']:<18} {r['horizon']:>2} {r['controller']:<6} {a['mse_x']:8.1e} {a['mse_y']:8.1e} "
+            f"{a['mse_theta']:8.1e} | {b['mse_x']:8.1e} {b['mse_y']:8.1e} {b['mse_theta']:8.1e} | "
+            f"{a['p50_us']:7.0f} {a['p99_us']:7.0f} | {a['violations']}/{b['violations']}"
+        )
     print(f"(load {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
     return 0
 
@@ -268,6 +284,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise", action="store_true", help="inject estimation error (σ 5 cm, 2°)")
     ap.add_argument("--baseline", metavar="REV", help="also run the default configs on git revision REV")
     ap.add_argument("--compare", action="store_true", help="LPV vs NMPC vs IPOPT table (module docstring)")
+    ap.add_argument(
+        "--only",
+        metavar="NAMES",
+        help="comma-separated controllers (lpv, nominal, robust, nmpc): run only their configurations",
+    )
     args = ap.parse_args(argv)
     if args.compare:
         return compare(args.json)
@@ -275,22 +296,37 @@ def main(argv: list[str] | None = None) -> int:
         print("--solves must be >= 10", file=sys.stderr)
         return 2
 
-    loops = []
+    only = None if args.only is None else {c.strip() for c in args.only.split(",")}
+    known = {"lpv", "nominal", "robust", "nmpc"}
+    if only is not None and (not only or not only <= known):
+        print(
+            f"--only: controllers must be among {', '.join(sorted(known))}, got {args.only!r}",
+            file=sys.stderr,
+        )
+        return 2
+    specs: list[tuple[str, str, float, int, dict[str, Any]]] = []
     for hp in (5, 10, 20):
-        for ctl in ("lpv", "nominal"):
-            loops.append(Loop(f"{ctl} Ts=0.5 Hp={hp}", ctl, 0.5, hp, args.noise))
-    loops.append(Loop("lpv Ts=0.05 Hp=20", "lpv", 0.05, 20, args.noise))
-    loops.append(Loop("nominal Ts=0.05 Hp=20", "nominal", 0.05, 20, args.noise))
+        for ctl in ("lpv", "nominal", "nmpc"):
+            specs.append((f"{ctl} Ts=0.5 Hp={hp}", ctl, 0.5, hp, {}))
+    specs.append(("lpv Ts=0.05 Hp=20", "lpv", 0.05, 20, {}))
+    specs.append(("nominal Ts=0.05 Hp=20", "nominal", 0.05, 20, {}))
     for hp in (5, 20):
-        loops.append(Loop(f"robust Ts=0.5 Hp={hp}", "robust", 0.5, hp, args.noise))
-    defaults = list(loops)
-    loops.append(Loop("lpv Hp=20 +wheel rows", "lpv", 0.5, 20, args.noise, extra={"wheel_speed_limit": 0.6}))
-    loops.append(Loop("lpv Hp=20 +4 slots", "lpv", 0.5, 20, args.noise, extra={"half_plane_slots": 4}))
+        specs.append((f"robust Ts=0.5 Hp={hp}", "robust", 0.5, hp, {}))
+    n_defaults = len(specs)
+    specs.append(("lpv Hp=20 +wheel rows", "lpv", 0.5, 20, {"wheel_speed_limit": 0.6}))
+    specs.append(("lpv Hp=20 +4 slots", "lpv", 0.5, 20, {"half_plane_slots": 4}))
+    loops = [
+        Loop(name, ctl, ts, hp, args.noise, extra=extra)
+        for i, (name, ctl, ts, hp, extra) in enumerate(specs)
+        if only is None or (ctl in only and (i < n_defaults or only != {"nmpc"}))
+    ]
+    defaults = [lp for lp in loops if not lp.extra]
     base = {}
     if args.baseline:
         impl = load_baseline(args.baseline)
         for lp in defaults:
-            base[lp.name] = Loop(lp.name, lp.controller, lp.ts, lp.horizon, args.noise, impl=impl)
+            if lp.controller in impl.CONTROLLERS:  # an older tree may lack a controller
+                base[lp.name] = Loop(lp.name, lp.controller, lp.ts, lp.horizon, args.noise, impl=impl)
         loops += list(base.values())
     t0 = time.perf_counter()
     for _ in range(args.solves + 1):
@@ -308,12 +344,22 @@ def main(argv: list[str] | None = None) -> int:
                 "wall_p50_us": f["wall_p50_us"],
                 "wall_p99_us": f["wall_p99_us"],
                 "cpu_p50_us": f["cpu_p50_us"],
+                "overhead_p50_us": f.get("overhead_p50_us", math.nan),
+                "overhead_p99_us": f.get("overhead_p99_us", math.nan),
+                "osqp_p50_us": f.get("osqp_p50_us", math.nan),
+                "osqp_p99_us": f.get("osqp_p99_us", math.nan),
                 "p50_ratio": results[lp.name]["wall_p50_us"] / f["wall_p50_us"],
                 "p99_ratio": results[lp.name]["wall_p99_us"] / f["wall_p99_us"],
                 "cpu_p50_ratio": results[lp.name]["cpu_p50_us"] / f["cpu_p50_us"],
                 "max_command_difference": float(np.abs(np.array(lp.commands) - np.array(b.commands)).max()),
             }
-    lpv20 = results["lpv Ts=0.5 Hp=20"]["wall_p99_us"]
+    lpv = results.get("lpv Ts=0.5 Hp=20", {})
+    lpv20 = lpv.get("wall_p99_us", math.nan)
+    over = [
+        f["overhead_p50_us"]
+        for n, f in results.items()
+        if n.startswith("lpv Ts=0.5") and "overhead_p50_us" in f
+    ]
     summary = {
         "benchmark": "mpc_solve_time",
         "python": platform.python_version(),
@@ -322,11 +368,12 @@ def main(argv: list[str] | None = None) -> int:
         "noise": args.noise,
         "solves_per_config": args.solves,
         "elapsed_s": elapsed,
-        "target": "LPV p99 < 500 us at Hp = 20",
+        "target": "issue 19: LPV p99 < 300 us at Hp = 20, <= 30 us around OSQP (overhead p50)",
         "lpv_hp20_p99_us": lpv20,
-        "lpv_hp20_cpu_p99_us": results["lpv Ts=0.5 Hp=20"]["cpu_p99_us"],
+        "lpv_hp20_cpu_p99_us": lpv.get("cpu_p99_us", math.nan),
+        "lpv_overhead_p50_us_max": max(over) if over else math.nan,
         "load_average": os.getloadavg()[0],
-        "target_met": bool(lpv20 < 500.0),
+        "target_met": bool(lpv20 < 300.0 and over and max(over) <= 30.0),
         "configs": results,
         "baseline": {"revision": args.baseline, "configs": baseline} if args.baseline else None,
     }
@@ -340,38 +387,61 @@ def main(argv: list[str] | None = None) -> int:
     )
     head = (
         f"{'config':<22} {'wall p50':>9} {'p99':>6} {'max':>6} {'cpu p50':>8} {'p99':>5} {'osqp p50':>9} "
-        f"{'p99':>5} {'pre':>4} {'iters':>6} {'setup':>6} {'fb':>3} {'MSE x':>8} {'MSE y':>8} {'MSE θ':>8}"
+        f"{'p99':>5} {'over p50':>9} {'p99':>5} {'pre':>4} {'iters':>6} {'setup':>6} {'fb':>3} {'MSE x':>8} "
+        f"{'MSE y':>8} {'MSE θ':>8}"
     )
     print(head)
-    units = f"{'[µs]':>9} {'[µs]':>6} {'[µs]':>6} {'[µs]':>8} {'[µs]':>5} {'[µs]':>9} {'[µs]':>5}"
+    units = " ".join(f"{'[µs]':>{w}}" for w in (9, 6, 6, 8, 5, 9, 5, 9, 5))
     print(f"{'':<22} {units} {'':>4} {'mean':>6} {'[ms]':>6}")
     for name, f in results.items():
         print(
             f"{name:<22} {f['wall_p50_us']:9.0f} {f['wall_p99_us']:6.0f} {f['wall_max_us']:6.0f} "
             f"{f['cpu_p50_us']:8.0f} {f['cpu_p99_us']:5.0f} "
             f"{f.get('osqp_p50_us', math.nan):9.0f} {f.get('osqp_p99_us', math.nan):5.0f} "
+            f"{f.get('overhead_p50_us', math.nan):9.1f} {f.get('overhead_p99_us', math.nan):5.0f} "
             f"{f['preempted']:4d} "
             f"{f['iter_mean']:6.1f} {f['setup_ms']:6.2f} {f['fallbacks']:3d} "
             f"{f['mse_x']:8.1e} {f['mse_y']:8.1e} {f['mse_theta']:8.1e}"
         )
+
+    def ratio(a: str, b: str, what: str) -> None:
+        if a in results and b in results:
+            fa, fb = results[a], results[b]
+            print(
+                f"{what}: p50 ×{fa['wall_p50_us'] / fb['wall_p50_us']:.2f}, "
+                f"p99 ×{fa['wall_p99_us'] / fb['wall_p99_us']:.2f}"
+            )
+
     for hp in (5, 10, 20):
-        a, b = results[f"lpv Ts=0.5 Hp={hp}"], results[f"nominal Ts=0.5 Hp={hp}"]
-        print(
-            f"LPV / nominal at Hp = {hp:2d}: p50 ×{a['wall_p50_us'] / b['wall_p50_us']:.2f}, "
-            f"p99 ×{a['wall_p99_us'] / b['wall_p99_us']:.2f}"
-        )
+        ratio(f"lpv Ts=0.5 Hp={hp}", f"nominal Ts=0.5 Hp={hp}", f"LPV / nominal at Hp = {hp:2d}")
+    for hp in (5, 10, 20):
+        ratio(f"nmpc Ts=0.5 Hp={hp}", f"lpv Ts=0.5 Hp={hp}", f"NMPC / LPV at Hp = {hp:2d}")
     for hp in (5, 20):
-        a, b = results[f"robust Ts=0.5 Hp={hp}"], results[f"lpv Ts=0.5 Hp={hp}"]
-        print(
-            f"robust / LPV at Hp = {hp:2d}: p50 ×{a['wall_p50_us'] / b['wall_p50_us']:.2f}, "
-            f"p99 ×{a['wall_p99_us'] / b['wall_p99_us']:.2f}"
-        )
-    a, b = results["lpv Hp=20 +wheel rows"], results["lpv Ts=0.5 Hp=20"]
-    c = results["lpv Hp=20 +4 slots"]
+        ratio(f"robust Ts=0.5 Hp={hp}", f"lpv Ts=0.5 Hp={hp}", f"robust / LPV at Hp = {hp:2d}")
+    ratio("lpv Hp=20 +wheel rows", "lpv Ts=0.5 Hp=20", "families at Hp = 20: +wheel rows")
+    ratio("lpv Hp=20 +4 slots", "lpv Ts=0.5 Hp=20", "families at Hp = 20: +4 unused half-plane slots")
     print(
-        f"families at Hp = 20: +wheel rows p50 ×{a['wall_p50_us'] / b['wall_p50_us']:.2f}, "
-        f"+4 unused half-plane slots p50 ×{c['wall_p50_us'] / b['wall_p50_us']:.2f} (vs the paper's QP)"
+        "where the time goes (µs, p50 / p99): step wall = OSQP's own update + solve + overhead (the Python)"
     )
+    for ctl in ("lpv", "nmpc"):
+        for hp in (5, 10, 20):
+            name = f"{ctl} Ts=0.5 Hp={hp}"
+            if name not in results or "overhead_p50_us" not in results[name]:
+                continue
+            f = results[name]
+            line = (
+                f"  {name:<18} wall {f['wall_p50_us']:4.0f} / {f['wall_p99_us']:4.0f} = OSQP "
+                f"{f['osqp_p50_us']:4.0f} / {f['osqp_p99_us']:4.0f} + overhead {f['overhead_p50_us']:5.1f} / "
+                f"{f['overhead_p99_us']:5.1f}"
+            )
+            if name in baseline and not math.isnan(baseline[name]["overhead_p50_us"]):
+                g = baseline[name]
+                line += (
+                    f"   (baseline {g['wall_p50_us']:4.0f} / {g['wall_p99_us']:4.0f} = "
+                    f"{g['osqp_p50_us']:4.0f} / "
+                    f"{g['osqp_p99_us']:4.0f} + {g['overhead_p50_us']:5.1f} / {g['overhead_p99_us']:5.1f})"
+                )
+            print(line)
     if baseline:
         print(f"this tree / baseline {args.baseline} (same round robin): wall p50, p99, CPU p50, max |Δu|")
         for name, f in baseline.items():
@@ -379,12 +449,14 @@ def main(argv: list[str] | None = None) -> int:
                 f"  {name:<22} ×{f['p50_ratio']:.2f}  ×{f['p99_ratio']:.2f}  ×{f['cpu_p50_ratio']:.2f}  "
                 f"{f['max_command_difference']:.1e}"
             )
-    cpu20 = results["lpv Ts=0.5 Hp=20"]["cpu_p99_us"]
-    print(
-        f"target LPV p99 < 500 µs at Hp = 20: wall {lpv20:.0f} µs -> {'met' if lpv20 < 500 else 'NOT met'}"
-        f" (CPU time p99 {cpu20:.0f} µs; 'pre' = solves preempted > 1 ms by other processes, load "
-        f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)"
-    )
+    if lpv:
+        print(
+            f"target (issue 19) LPV p99 < 300 µs at Hp = 20: wall {lpv20:.0f} µs -> "
+            f"{'met' if lpv20 < 300 else 'NOT met'}; ≤ 30 µs around OSQP (overhead p50, Hp 5-20): "
+            f"{max(over):.1f} µs -> {'met' if max(over) <= 30 else 'NOT met'} (CPU time p99 "
+            f"{lpv['cpu_p99_us']:.0f} µs; 'pre' = solves preempted > 1 ms by other processes, load "
+            f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)"
+        )
     return 0
 
 

@@ -75,7 +75,6 @@ def _toward_zero(u: np.ndarray, du_min: np.ndarray, du_max: np.ndarray, steps: i
 
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
-_sum = np.add.reduce  # ndarray.sum's Python wrapper costs more than the sum at these sizes
 
 
 class _Solver:
@@ -118,9 +117,10 @@ class _Solver:
 
     def solve(
         self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, ax: np.ndarray | None
-    ) -> tuple[np.ndarray, str, int, int, float, float]:
+    ) -> tuple[np.ndarray, int, int, float, float]:
         """Update ``q, l, u`` (and, when given, A's values ``ax`` at the reserved CSC positions), solve,
-        and return ``(x, status text, status value, iterations, objective, solver time [s])``."""
+        and return ``(x, status value, iterations, objective, solver time [s])``; :meth:`status` is the
+        status text (read only when needed: a Python string per step costs)."""
         ext = self._ext
         if ext is None:
             if ax is None:
@@ -129,27 +129,25 @@ class _Solver:
                 self.osqp.update(q=q, l=lo, u=hi, Ax=ax, Ax_idx=self._ax_idx)
             res = self.osqp.solve(raise_error=False)
             info = res.info
+            self._status = str(info.status)
             return (
                 np.asarray(res.x),
-                str(info.status),
                 int(info.status_val),
                 int(info.iter),
                 float(info.obj_val),
                 float(info.update_time + info.solve_time),
             )
-        ext.update_data_vec(q=q, l=lo, u=hi)
+        ext.update_data_vec(q, lo, hi)
         if ax is not None:
-            ext.update_data_mat(P_x=None, P_i=None, A_x=ax, A_i=self._ax_idx)
+            ext.update_data_mat(None, None, ax, self._ax_idx)
         ext.solve()
         info = ext.info
-        return (
-            np.array(ext.solution.x),
-            info.status,
-            info.status_val,
-            info.iter,
-            info.obj_val,
-            info.update_time + info.solve_time,
-        )
+        # solution.x is a fresh array on every access (a copy of OSQP's), so it is ours to keep
+        return ext.solution.x, info.status_val, info.iter, info.obj_val, info.update_time + info.solve_time
+
+    def status(self) -> str:
+        """The status text of the last :meth:`solve`."""
+        return self._status if self._ext is None else self._ext.info.status
 
 
 class _MPC:
@@ -188,9 +186,13 @@ class _MPC:
         self._midpoint = config.lpv_schedule == "midpoint"
         self._states = self.layout.states
         self._inputs = self.layout.inputs
-        self._qw = np.tile(self.problem.cost.q_diag, hp)  # the cost's weights on x(1..Hp), flat
-        self._rate_lo0 = self.problem.rates.block.lo[0:NU]
-        self._rate_hi0 = self.problem.rates.block.hi[0:NU]
+        self._u_min_plan = np.tile(self._u_min, (hp, 1))  # same-shape operands: no broadcasting per step
+        self._u_max_plan = np.tile(self._u_max, (hp, 1))
+        self._u_min_f, self._u_max_f = tuple(self._u_min.tolist()), tuple(self._u_max.tolist())
+        self._du_min_f, self._du_max_f = tuple(self._du_min.tolist()), tuple(self._du_max.tolist())
+        self._ones_ref = np.ones(NX * hp)
+        self._q_states = self.problem.cost.q[self._states]  # view: -2 Q x_ref(i) after each load
+        self._ones_z = np.ones(self.layout.n)
         qp = self.problem.qp
         self._solver = _Solver(qp.P, qp.a_matrix(), qp.lo, qp.hi, qp.reserved_index, config.osqp_settings())
         qp.take_a_update()  # the set-up A holds the current values
@@ -226,47 +228,54 @@ class _MPC:
             raise ConfigError(f"x0 must have shape (3,), got {x0.shape}")
         if x_ref.shape != (hp, NX):
             raise ConfigError(f"x_ref must have shape ({hp}, 3) (one row per x(1..Hp|k)), got {x_ref.shape}")
-        # A sum is non-finite iff some entry is (NaN and ±inf propagate): one check instead of three.
-        if not math.isfinite(_sum(x0) + _sum(x_ref, None) + _sum(u_prev)):
-            u_prev = finite_vector("u_prev", u_prev, NU)  # a bad command is the caller's error
-            return self._fallback(self._last_x0, u_prev, "non-finite estimate or reference", 0, t0)
         if u_prev.shape != (NU,):
             finite_vector("u_prev", u_prev, NU)
+        # Plain floats for the (3,) vectors and one dot with ones for the window: a sum is non-finite iff
+        # some entry is (NaN and ±inf propagate), and numpy's reductions cost more than these at this size.
+        e0, e1, th0 = x0.tolist()
+        p0, p1, p2 = u_prev.tolist()
+        if not math.isfinite(e0 + e1 + th0 + p0 + p1 + p2 + x_ref.reshape(-1).dot(self._ones_ref)):
+            u_prev = finite_vector("u_prev", u_prev, NU)  # a bad command is the caller's error
+            return self._fallback(self._last_x0, u_prev, "non-finite estimate or reference", 0, t0)
         self._last_x0 = x0
-        ref = self._unwrap(float(x0[2]), x_ref)
+        ref = self._unwrap(th0, x_ref)
         omega = self._load(x0, ref, u_prev)
         qp = self.problem.qp
-        z, status, status_val, iters, obj, t_solver = self._solver.solve(
-            qp.q, qp.lo, qp.hi, qp.take_a_update()
-        )
-        if status_val != _SOLVED or not math.isfinite(_sum(z)):
+        solver = self._solver
+        z, status_val, iters, obj, t_solver = solver.solve(qp.q, qp.lo, qp.hi, qp.take_a_update())
+        if status_val != _SOLVED or not math.isfinite(z.dot(self._ones_z)):
             # OSQP's iterate is garbage now; do not warm-start the next solve from it.
-            self._solver.warm_start(np.zeros(self.layout.n), np.zeros(self.layout.m))
+            status = solver.status()
+            solver.warm_start(np.zeros(self.layout.n), np.zeros(self.layout.m))
             return self._fallback(x0, u_prev, status, iters, t0)
 
-        u_plan = z[self._inputs].reshape(hp, NU)
-        np.maximum(u_plan, self._u_min, out=u_plan)
-        np.minimum(u_plan, self._u_max, out=u_plan)
+        u_plan = z[self._inputs].reshape(hp, NU)  # a view of z, which is this step's own array
+        np.maximum(u_plan, self._u_min_plan, out=u_plan)
+        np.minimum(u_plan, self._u_max_plan, out=u_plan)
         if omega is not None:
             u_plan[:, 2] = omega
-        # the applied command into [u_min, u_max] ∩ [u_prev + Δu_min, u_prev + Δu_max] (the rates rows'
-        # first bounds hold u_prev + Δu already)
-        u0 = u_plan[0]
-        np.maximum(u0, np.maximum(self._u_min, self._rate_lo0), out=u0)
-        np.minimum(u0, np.minimum(self._u_max, self._rate_hi0), out=u0)
+        # the applied command into [u_min, u_max] ∩ [u_prev + Δu_min, u_prev + Δu_max], on floats (the same
+        # IEEE operations as numpy's; three numbers)
+        (a0, a1, a2), (lo0, lo1, lo2), (hi0, hi1, hi2) = u_plan[0].tolist(), self._u_min_f, self._u_max_f
+        (d0, d1, d2), (h0, h1, h2) = self._du_min_f, self._du_max_f
+        u_plan[0] = (
+            min(max(a0, lo0, d0 + p0), hi0, h0 + p0),
+            min(max(a1, lo1, d1 + p1), hi1, h1 + p1),
+            min(max(a2, lo2, d2 + p2), hi2, h2 + p2),
+        )
         predicted = np.empty((hp + 1, NX))
         predicted[0] = x0
         predicted[1:] = z[self._states].reshape(hp, NX)
         self._plan = u_plan
         self._plan_age = 0
         self._last_u_plan = u_plan
-        r = ref.reshape(-1)
-        cost = obj + float(r @ (self._qw * r))  # OSQP's objective lacks the constant Σ x_refᵀ Q x_ref
+        # OSQP's objective lacks the constant Σ x_refᵀ Q x_ref = -½ qᵀ x_ref (q = -2 Q x_ref on the states)
+        cost = obj - 0.5 * float(self._q_states.dot(ref.reshape(-1)))
         return MPCResult(
             u_plan[0].copy(),
             u_plan.copy(),
             predicted,
-            status,
+            "solved",
             True,
             "solved",
             time.perf_counter() - t0,

@@ -23,7 +23,7 @@ class LPVMPC(_MPC):
             # (the Python around OSQP is the solve time at short horizons).
             p = self.problem
             cost, dyn, rates = p.cost, p.dynamics.block, p.rates.block
-            v = dyn.values.reshape(hp, 5)
+            v = dyn.values.reshape(5, hp)  # entry kind by kind (Dynamics.b_values), rows contiguous
             self._fast = (
                 cost.q[cost.var.states],
                 cost._weights,
@@ -31,10 +31,10 @@ class LPVMPC(_MPC):
                 dyn.hi[0:3],
                 rates.lo[0:3],
                 rates.hi[0:3],
-                v[:, 0],
-                v[:, 1],
-                v[:, 2],
-                v[:, 3],
+                v[0],
+                v[1],
+                v[2],
+                v[3],
                 np.empty(hp),
                 np.empty(hp),
                 dyn,
@@ -52,6 +52,7 @@ class LPVMPC(_MPC):
         np.add(self._du_max, u_prev, out=r_hi)
         th0 = float(x0[2])
         plan = self._last_u_plan
+        ts = self.config.ts
         if plan is None:
             if self._midpoint:
                 np.add(ref[:-1, 2], ref[1:, 2], out=theta[1:])
@@ -62,23 +63,21 @@ class LPVMPC(_MPC):
                 theta[1:] = ref[:-1, 2]
         else:
             # The previous plan's ω shifted by one step, rolled from the current θ (θ is exactly linear).
-            ts = self.config.ts
             dth = self._dtheta
             np.multiply(plan[1:, 2], ts, out=dth[:-1])
             dth[-1] = ts * plan[-1, 2]
-            np.cumsum(dth, out=theta)  # θ at each step's end, less θ0
+            np.add.accumulate(dth, out=theta)  # θ at each step's end, less θ0 (np.cumsum's ufunc)
             if self._midpoint:
                 np.multiply(dth, 0.5, out=tmp)
                 theta -= tmp
             else:
                 theta -= dth
             theta += th0
-        ts = self.config.ts
-        np.cos(theta, out=tmp)
-        np.multiply(tmp, -ts, out=v0)
+        np.cos(theta, out=v0)
+        v0 *= -ts
         v3[:] = v0
-        np.sin(theta, out=tmp)
-        np.multiply(tmp, ts, out=v1)
+        np.sin(theta, out=v1)
+        v1 *= ts
         np.negative(v1, out=v2)
         dyn.touch()
         return None

@@ -62,7 +62,8 @@ class Dynamics(ConstraintFamily):
         cols: list[int] = []
         vals: list[float] = []
         ustart = var.inputs.start
-        main, lagged = [], []
+        main = [[] for _ in _B_ENTRIES]  # reserved positions, entry kind by kind (see b_values)
+        lagged = [[] for _ in _B_ENTRIES]
         init = self.b_values(np.zeros(hp))
         for i in range(hp):
             for j in range(NX):
@@ -73,17 +74,17 @@ class Dynamics(ConstraintFamily):
                     rows.append(NX * i + j)
                     cols.append(NX * (i - 1) + j)
                     vals.append(-1.0)  # -x(i)
-            for r, c, *_ in _B_ENTRIES:
-                main.append(len(vals))
+            for e, (r, c, *_) in enumerate(_B_ENTRIES):
+                main[e].append(len(vals))
                 rows.append(NX * i + r)
                 cols.append(ustart + NU * i + c)
                 vals.append(0.0)
                 if self.lag > 0.0 and i > 0:
-                    lagged.append(len(vals))
+                    lagged[e].append(len(vals))
                     rows.append(NX * i + r)
                     cols.append(ustart + NU * (i - 1) + c)
                     vals.append(0.0)
-        reserved = main + lagged  # the order of b_values
+        reserved = [k for kind in (*main, *lagged) for k in kind]  # b_values' order
         vals_a = np.array(vals)
         vals_a[reserved] = init
         return Entries.of(rows, cols, vals_a.tolist(), reserved)
@@ -93,14 +94,16 @@ class Dynamics(ConstraintFamily):
         return zero, zero.copy()
 
     def b_values(self, theta: np.ndarray) -> np.ndarray:
-        """Values of the reserved ``-(Ts - β) B(θ_i)`` (then ``-β B(θ_i)``) entries for the schedule
-        ``theta`` (Hp,) in [rad]: (Hp·5,), or (Hp·5 + (Hp-1)·5,) with the lag model."""
+        """Values of the reserved ``-(Ts - β) B(θ_i)`` (then ``-β B(θ_i)``, i ≥ 1) entries for the schedule
+        ``theta`` (Hp,) in [rad], entry kind by kind (the five of :data:`_B_ENTRIES`, each over the steps, so
+        the LPV-MPC writes each kind with one contiguous ufunc): (5·Hp,), or (5·Hp + 5·(Hp-1),) with the lag
+        model."""
         th = np.asarray(theta, dtype=float)[:, None]
-        block = np.cos(th) * _COEF[:, 0] + np.sin(th) * _COEF[:, 1] + _COEF[:, 2]
-        main = (self.ts - self.lag) * block.reshape(-1)
+        block = np.cos(th) * _COEF[:, 0] + np.sin(th) * _COEF[:, 1] + _COEF[:, 2]  # (Hp, 5)
+        main = (self.ts - self.lag) * block.T.reshape(-1)
         if self.lag == 0.0:
             return main
-        return np.concatenate([main, self.lag * block[1:].reshape(-1)])
+        return np.concatenate([main, self.lag * block[1:].T.reshape(-1)])
 
     # -- per step -----------------------------------------------------------------------------------------
     def set_schedule(self, theta: np.ndarray) -> None:
@@ -109,13 +112,13 @@ class Dynamics(ConstraintFamily):
         if self.lag == 0.0:
             # b_values without temporaries, written in place (the same numbers: the coefficients are
             # ±1 or 0, and negation is exact)
-            v = b.values.reshape(-1, len(_B_ENTRIES))
+            v = b.values.reshape(len(_B_ENTRIES), -1)
             ts = self.ts
-            np.multiply(np.cos(theta), -ts, out=v[:, 0])
-            np.multiply(np.sin(theta), ts, out=v[:, 1])
-            np.negative(v[:, 1], out=v[:, 2])
-            v[:, 3] = v[:, 0]
-            v[:, 4] = -ts
+            np.multiply(np.cos(theta), -ts, out=v[0])
+            np.multiply(np.sin(theta), ts, out=v[1])
+            np.negative(v[1], out=v[2])
+            v[3] = v[0]
+            v[4] = -ts
         else:
             b.values[:] = self.b_values(theta)
         b.touch()
