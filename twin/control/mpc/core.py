@@ -192,7 +192,6 @@ class _MPC:
         self._du_min_f, self._du_max_f = tuple(self._du_min.tolist()), tuple(self._du_max.tolist())
         self._ones_ref = np.ones(NX * hp)
         self._q_states = self.problem.cost.q[self._states]  # view: -2 Q x_ref(i) after each load
-        self._ones_z = np.ones(self.layout.n)
         qp = self.problem.qp
         self._solver = _Solver(qp.P, qp.a_matrix(), qp.lo, qp.hi, qp.reserved_index, config.osqp_settings())
         qp.take_a_update()  # the set-up A holds the current values
@@ -243,7 +242,9 @@ class _MPC:
         qp = self.problem.qp
         solver = self._solver
         z, status_val, iters, obj, t_solver = solver.solve(qp.q, qp.lo, qp.hi, qp.take_a_update())
-        if status_val != _SOLVED or not math.isfinite(z.dot(self._ones_z)):
+        # OSQP's objective ½ zᵀPz + qᵀz is non-finite iff z is (q is dense and finite, so 0·NaN and 0·inf
+        # reach the sum): the one number stands for the n of z
+        if status_val != _SOLVED or not math.isfinite(obj):
             # OSQP's iterate is garbage now; do not warm-start the next solve from it.
             status = solver.status()
             solver.warm_start(np.zeros(self.layout.n), np.zeros(self.layout.m))

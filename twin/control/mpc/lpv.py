@@ -22,8 +22,9 @@ class LPVMPC(_MPC):
             # Views of every vector a step writes, taken once: the step then costs a dozen ufunc calls
             # (the Python around OSQP is the solve time at short horizons).
             p = self.problem
+            ts = self.config.ts
             cost, dyn, rates = p.cost, p.dynamics.block, p.rates.block
-            v = dyn.values.reshape(5, hp)  # entry kind by kind (Dynamics.b_values), rows contiguous
+            v = dyn.values.reshape(5, hp)  # entry kind by kind (Dynamics.b_values): -cos, -cos, sin, -sin
             self._fast = (
                 cost.q[cost.var.states],
                 cost._weights,
@@ -31,10 +32,9 @@ class LPVMPC(_MPC):
                 dyn.hi[0:3],
                 rates.lo[0:3],
                 rates.hi[0:3],
-                v[0],
-                v[1],
-                v[2],
-                v[3],
+                v[0:4].reshape(2, 2, hp),  # the changing kinds: (cos, sin) × (two entries each)
+                np.empty((2, 1, hp)),  # cos θ_i, sin θ_i
+                np.array([[-ts], [-ts], [ts], [-ts]]).reshape(2, 2, 1),
                 np.empty(hp),
                 np.empty(hp),
                 dyn,
@@ -44,7 +44,7 @@ class LPVMPC(_MPC):
         f = self._fast
         if f is None:
             return super()._load(x0, ref, u_prev)
-        q_states, weights, d_lo, d_hi, r_lo, r_hi, v0, v1, v2, v3, theta, tmp, dyn = f
+        q_states, weights, d_lo, d_hi, r_lo, r_hi, kinds, trig, scale, theta, tmp, dyn = f
         np.multiply(weights, ref.reshape(-1), out=q_states)
         d_lo[:] = x0
         d_hi[:] = x0
@@ -73,12 +73,10 @@ class LPVMPC(_MPC):
             else:
                 theta -= dth
             theta += th0
-        np.cos(theta, out=v0)
-        v0 *= -ts
-        v3[:] = v0
-        np.sin(theta, out=v1)
-        v1 *= ts
-        np.negative(v1, out=v2)
+        np.cos(theta, out=trig[0, 0])
+        np.sin(theta, out=trig[1, 0])
+        # -Ts cos θ twice, Ts sin θ and -Ts sin θ (= -(Ts sin θ) exactly): Dynamics.set_schedule's numbers
+        np.multiply(trig, scale, out=kinds)
         dyn.touch()
         return None
 

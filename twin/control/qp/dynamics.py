@@ -21,12 +21,13 @@ from twin.control.qp.base import NU, NX, ConstraintFamily, Entries, Variables
 from twin.kinematics import rotation
 
 # (row, col, cos-coefficient, sin-coefficient, constant) of -R(θ) inside one 3×3 block; the value of each
-# entry is (cc·cos θ + sc·sin θ + k) times the step's share of Ts.
+# entry is (cc·cos θ + sc·sin θ + k) times the step's share of Ts. The two cos kinds first, then the two sin
+# kinds: the LPV-MPC writes the four changing kinds with one multiply (twin.control.mpc.lpv).
 _B_ENTRIES = (
     (0, 0, -1.0, 0.0, 0.0),
+    (1, 1, -1.0, 0.0, 0.0),
     (0, 1, 0.0, 1.0, 0.0),
     (1, 0, 0.0, -1.0, 0.0),
-    (1, 1, -1.0, 0.0, 0.0),
     (2, 2, 0.0, 0.0, -1.0),
 )
 _COEF = np.array([e[2:] for e in _B_ENTRIES])  # (5, 3): cos, sin, const coefficients
@@ -115,9 +116,9 @@ class Dynamics(ConstraintFamily):
             v = b.values.reshape(len(_B_ENTRIES), -1)
             ts = self.ts
             np.multiply(np.cos(theta), -ts, out=v[0])
-            np.multiply(np.sin(theta), ts, out=v[1])
-            np.negative(v[1], out=v[2])
-            v[3] = v[0]
+            v[1] = v[0]
+            np.multiply(np.sin(theta), ts, out=v[2])
+            np.negative(v[2], out=v[3])
             v[4] = -ts
         else:
             b.values[:] = self.b_values(theta)
