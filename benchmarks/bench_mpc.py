@@ -1,17 +1,21 @@
 """MPC solve time on a realistic closed loop: the lemniscate on the kinematic plant.
 
-LPV-MPC (and the nominal MPC beside it) at Hp = 5, 10, 20 with the paper's Ts = 0.5 s, plus the fast
-configuration Ts = 0.05 s, Hp = 20, and the robust MPC (the LPV-MPC with position bounds tightened by the
-paper's 5 cm / 2° error bound, `twin.control.mpc.robust`) at Hp = 5 and 20. Every controller is warm-started
-(OSQP set up once, then updated). All loops advance round-robin, one MPC step each in turn, so a load spike
-on this shared machine hits every configuration alike. The first (cold) solve of each loop is left out of
-the percentiles.
+LPV-MPC, the nominal MPC and the RTI nonlinear MPC (``nmpc``) at Hp = 5, 10, 20 with the paper's Ts = 0.5 s,
+plus the fast configuration Ts = 0.05 s, Hp = 20, and the robust MPC (the LPV-MPC with position bounds
+tightened by the paper's 5 cm / 2° error bound, `twin.control.mpc.robust`) at Hp = 5 and 20. Every controller
+is warm-started (OSQP set up once, then updated). All loops advance round-robin, one MPC step each in turn, so
+a load spike on this shared machine hits every configuration alike (``--alone``: each loop on its own, one
+after the other, as one controller runs in ``twin run``; ``--only lpv,nmpc``: only those controllers). The
+first (cold) solve of each loop is left out of the percentiles.
 
 Figures per configuration: wall time of ``solve()`` (building the vectors, OSQP update incl. the LPV's
-refactorisation, solve, fallback logic) p50 / p99 / max, OSQP's own update + solve time p50 / p99, the
-iterations, setup time, fallbacks and the tracking MSE. The CPU time of ``solve()`` (this thread's) is
-printed beside the wall time: on a loaded machine a wall-time p99 can be a scheduler time slice (≈ 4 ms)
-rather than the MPC. Target: LPV p99 < 0.5 ms at Hp = 20.
+refactorisation, solve, fallback logic) p50 / p99 / max, OSQP's own update + solve time p50 / p99
+(``info.update_time + info.solve_time``), the overhead = wall − OSQP's own (the Python around OSQP: checks,
+reference window, matrix values, the update calls, reading the solution, building the Plan) p50 / p99, the
+iterations, setup time, fallbacks and the tracking MSE; then, per horizon, LPV and NMPC as wall = OSQP +
+overhead. The CPU time of ``solve()`` (this thread's) is printed beside the wall time: on a loaded machine a
+wall-time p99 can be a scheduler time slice (≈ 4 ms) rather than the MPC. Targets (issue 19): LPV p99 <
+0.3 ms at Hp = 20, overhead p50 ≤ 30 µs.
 
 The constraint families' cost: the LPV-MPC at Hp = 20 with the wheel-speed rows (|J_w u| <= 0.6 m/s) and
 with four unused half-plane slots per step. ``--baseline REV`` also runs every default configuration on
@@ -25,7 +29,7 @@ and a zig-zag waypoint path with sharp turns, at Hp = 5, 10, 20, with the estima
 paper's injected error (uniform ±(5 cm, 5 cm, 2°), seed 0): MSE of the true pose, solve time p50/p99 and
 constraint violations (MPC steps where the applied command or the true position leaves a bound by > 1e-6).
 
-    python benchmarks/bench_mpc.py [--json] [--solves N] [--noise] [--baseline REV]
+    python benchmarks/bench_mpc.py [--json] [--solves N] [--noise] [--baseline REV] [--only CTLS] [--alone]
     python benchmarks/bench_mpc.py --compare [--json]
 """
 
@@ -285,6 +289,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline", metavar="REV", help="also run the default configs on git revision REV")
     ap.add_argument("--compare", action="store_true", help="LPV vs NMPC vs IPOPT table (module docstring)")
     ap.add_argument(
+        "--alone",
+        action="store_true",
+        help="run each configuration's loop on its own, one after the other (default: round robin)",
+    )
+    ap.add_argument(
         "--only",
         metavar="NAMES",
         help="comma-separated controllers (lpv, nominal, robust, nmpc): run only their configurations",
@@ -329,9 +338,14 @@ def main(argv: list[str] | None = None) -> int:
                 base[lp.name] = Loop(lp.name, lp.controller, lp.ts, lp.horizon, args.noise, impl=impl)
         loops += list(base.values())
     t0 = time.perf_counter()
-    for _ in range(args.solves + 1):
+    if args.alone:
         for loop in loops:
-            loop.step()
+            for _ in range(args.solves + 1):
+                loop.step()
+    else:
+        for _ in range(args.solves + 1):
+            for loop in loops:
+                loop.step()
     elapsed = time.perf_counter() - t0
 
     results = {loop.name: loop.figures() for loop in loops if loop.impl is None}
