@@ -36,6 +36,7 @@ class TrackingCost:
         self.q = np.zeros(var.n)
         self._weights = -2.0 * np.tile(self.q_diag, hp)
         self._states = var.states
+        self._q_states = self.q[var.states]  # a view: q is written in place
         self._inputs = var.inputs
 
     def set_input_weight(self, r: np.ndarray) -> None:
@@ -45,4 +46,4 @@ class TrackingCost:
 
     def set_reference(self, x_ref: np.ndarray) -> None:
         """``q`` for the references ``x_ref`` (Hp, 3) of x(1..Hp|k) in [m, m, rad] (θ already unwrapped)."""
-        self.q[self._states] = self._weights * np.asarray(x_ref, dtype=float).reshape(-1)
+        np.multiply(self._weights, np.asarray(x_ref, dtype=float).reshape(-1), out=self._q_states)

@@ -46,5 +46,5 @@ class RateBounds(ConstraintFamily):
     def set_previous(self, u_prev: np.ndarray) -> None:
         """Measure Δu(0|k) from the last applied command ``u_prev`` (3,) [m/s, m/s, rad/s]."""
         b = self.block
-        b.lo[0:NU] = self.du_min + u_prev
-        b.hi[0:NU] = self.du_max + u_prev
+        np.add(self.du_min, u_prev, out=b.lo[0:NU])
+        np.add(self.du_max, u_prev, out=b.hi[0:NU])
