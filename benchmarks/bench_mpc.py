@@ -457,7 +457,8 @@ def main(argv: list[str] | None = None) -> int:
                 )
             print(line)
     if baseline:
-        print(f"this tree / baseline {args.baseline} (same round robin): wall p50, p99, CPU p50, max |Δu|")
+        how = "each loop on its own" if args.alone else "same round robin"
+        print(f"this tree / baseline {args.baseline} ({how}): wall p50, p99, CPU p50, max |Δu|")
         for name, f in baseline.items():
             print(
                 f"  {name:<22} ×{f['p50_ratio']:.2f}  ×{f['p99_ratio']:.2f}  ×{f['cpu_p50_ratio']:.2f}  "

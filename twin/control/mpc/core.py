@@ -381,10 +381,10 @@ class _MPC:
     def _unwrap(self, theta0: float, x_ref: np.ndarray) -> np.ndarray:
         """:func:`twin.control.mpc.problem.unwrap_reference`: ``x_ref`` itself when no step of its θ (from
         ``theta0``) leaves [-π, π) (then unwrapping changes nothing), else a copy with θ unwrapped."""
-        prev = theta0
+        prev, pi, minus_pi = theta0, math.pi, -math.pi  # locals: no attribute look-up per step
         for th in x_ref[:, 2].tolist():  # plain floats: a few numpy calls would cost more at Hp <= 50
             d = th - prev
-            if d >= math.pi or d < -math.pi:
+            if d >= pi or d < minus_pi:
                 return unwrap_reference(theta0, x_ref)
             prev = th
         return x_ref
