@@ -4,8 +4,8 @@ LPV-MPC, the nominal MPC and the RTI nonlinear MPC (``nmpc``) at Hp = 5, 10, 20 
 plus the fast configuration Ts = 0.05 s, Hp = 20, and the robust MPC (the LPV-MPC with position bounds
 tightened by the paper's 5 cm / 2° error bound, `twin.control.mpc.robust`) at Hp = 5 and 20. Every controller
 is warm-started (OSQP set up once, then updated). All loops advance round-robin, one MPC step each in turn, so
-a load spike on this shared machine hits every configuration alike (``--alone``: each loop on its own, one
-after the other, as one controller runs in ``twin run``; ``--only lpv,nmpc``: only those controllers). The
+a load spike on this shared machine hits every configuration alike (``--alone``: each loop on its own for 100
+steps per turn, as one controller runs in ``twin run``; ``--only lpv,nmpc``: only those controllers). The
 first (cold) solve of each loop is left out of the percentiles.
 
 Figures per configuration: wall time of ``solve()`` (building the vectors, OSQP update incl. the LPV's
@@ -65,6 +65,7 @@ NOISE = np.array([0.05, 0.05, math.radians(2.0)])  # σ of the injected estimati
 PAPER_BOUND = np.array(PAPER_ERROR_BOUND)  # the paper's injected error, uniform within ± this
 ZIGZAG = ((0.5, 0.4), (1.7, 1.6), (2.9, 0.4), (4.1, 1.6), (4.6, 0.6))
 """Waypoints [m] of the sharp-turn path (turns of 90° and more inside the paper's 5 m × 2 m box)."""
+ALONE_BLOCK = 100  # MPC steps a loop runs on its own per turn with --alone
 ZIGZAG_LENGTH = float(sum(math.dist(a, b) for a, b in itertools.pairwise(ZIGZAG)))
 
 
@@ -291,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--alone",
         action="store_true",
-        help="run each configuration's loop on its own, one after the other (default: round robin)",
+        help=f"each configuration's loop on its own for {ALONE_BLOCK} steps in turn (default: one step each)",
     )
     ap.add_argument(
         "--only",
@@ -339,9 +340,12 @@ def main(argv: list[str] | None = None) -> int:
         loops += list(base.values())
     t0 = time.perf_counter()
     if args.alone:
-        for loop in loops:
-            for _ in range(args.solves + 1):
-                loop.step()
+        # blocks of ALONE_BLOCK steps per loop in turn: within a block one controller runs on its own (its
+        # data stays in the caches, as in `twin run`); the turns spread a load drift over every loop alike
+        for start in range(0, args.solves + 1, ALONE_BLOCK):
+            for loop in loops:
+                for _ in range(min(ALONE_BLOCK, args.solves + 1 - start)):
+                    loop.step()
     else:
         for _ in range(args.solves + 1):
             for loop in loops:
@@ -457,7 +461,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
             print(line)
     if baseline:
-        how = "each loop on its own" if args.alone else "same round robin"
+        how = f"each loop on its own for {ALONE_BLOCK} steps in turn" if args.alone else "same round robin"
         print(f"this tree / baseline {args.baseline} ({how}): wall p50, p99, CPU p50, max |Δu|")
         for name, f in baseline.items():
             print(
