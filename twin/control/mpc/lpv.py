@@ -22,8 +22,9 @@ class LPVMPC(_MPC):
             # Views of every vector a step writes, taken once: the step then costs a dozen ufunc calls
             # (the Python around OSQP is the solve time at short horizons).
             p = self.problem
+            ts = self.config.ts
             cost, dyn, rates = p.cost, p.dynamics.block, p.rates.block
-            v = dyn.values.reshape(hp, 5)
+            v = dyn.values.reshape(5, hp)  # entry kind by kind (Dynamics.b_values): -cos, -cos, sin, -sin
             self._fast = (
                 cost.q[cost.var.states],
                 cost._weights,
@@ -31,10 +32,9 @@ class LPVMPC(_MPC):
                 dyn.hi[0:3],
                 rates.lo[0:3],
                 rates.hi[0:3],
-                v[:, 0],
-                v[:, 1],
-                v[:, 2],
-                v[:, 3],
+                v[0:4].reshape(2, 2, hp),  # the changing kinds: (cos, sin) × (two entries each)
+                np.empty((2, 1, hp)),  # cos θ_i, sin θ_i
+                np.array([[-ts], [-ts], [ts], [-ts]]).reshape(2, 2, 1),
                 np.empty(hp),
                 np.empty(hp),
                 dyn,
@@ -44,7 +44,7 @@ class LPVMPC(_MPC):
         f = self._fast
         if f is None:
             return super()._load(x0, ref, u_prev)
-        q_states, weights, d_lo, d_hi, r_lo, r_hi, v0, v1, v2, v3, theta, tmp, dyn = f
+        q_states, weights, d_lo, d_hi, r_lo, r_hi, kinds, trig, scale, theta, tmp, dyn = f
         np.multiply(weights, ref.reshape(-1), out=q_states)
         d_lo[:] = x0
         d_hi[:] = x0
@@ -52,6 +52,7 @@ class LPVMPC(_MPC):
         np.add(self._du_max, u_prev, out=r_hi)
         th0 = float(x0[2])
         plan = self._last_u_plan
+        ts = self.config.ts
         if plan is None:
             if self._midpoint:
                 np.add(ref[:-1, 2], ref[1:, 2], out=theta[1:])
@@ -62,24 +63,20 @@ class LPVMPC(_MPC):
                 theta[1:] = ref[:-1, 2]
         else:
             # The previous plan's ω shifted by one step, rolled from the current θ (θ is exactly linear).
-            ts = self.config.ts
             dth = self._dtheta
             np.multiply(plan[1:, 2], ts, out=dth[:-1])
             dth[-1] = ts * plan[-1, 2]
-            np.cumsum(dth, out=theta)  # θ at each step's end, less θ0
+            np.add.accumulate(dth, out=theta)  # θ at each step's end, less θ0 (np.cumsum's ufunc)
             if self._midpoint:
                 np.multiply(dth, 0.5, out=tmp)
                 theta -= tmp
             else:
                 theta -= dth
             theta += th0
-        ts = self.config.ts
-        np.cos(theta, out=tmp)
-        np.multiply(tmp, -ts, out=v0)
-        v3[:] = v0
-        np.sin(theta, out=tmp)
-        np.multiply(tmp, ts, out=v1)
-        np.negative(v1, out=v2)
+        np.cos(theta, out=trig[0, 0])
+        np.sin(theta, out=trig[1, 0])
+        # -Ts cos θ twice, Ts sin θ and -Ts sin θ (= -(Ts sin θ) exactly): Dynamics.set_schedule's numbers
+        np.multiply(trig, scale, out=kinds)
         dyn.touch()
         return None
 
