@@ -286,14 +286,35 @@ def mse_at(log: RunLog, times: np.ndarray, est: str = "true") -> dict[str, float
 
 def summarize(exp: Experiment, log: RunLog, steps: list[StepRecord]) -> dict[str, Any]:
     """The summary of a (possibly partial) run."""
-    cfg = exp.config
-    ts = exp.ts
     n = len(log)
     t_end = float(log["t"][-1]) if n else 0.0
-    instants = mpc_instants(t_end, ts)
+    instants = mpc_instants(t_end, exp.ts)
     has_truth = n > 0 and not np.all(np.isnan(log["x_true"]))
     results = [s.result for s in steps]
-    out: dict[str, Any] = {
+    out = _run_description(exp, t_end, n, len(steps))
+    out.update(_mse_report(log, instants, has_truth))
+    out["solve_time"] = _solve_time_report(results)
+    out["fallback"] = _fallback_report(steps)
+    u = np.array([r.u for r in results], dtype=float).reshape(-1, 3)
+    mc = getattr(exp.mpc, "config", None)
+    box = (tuple(mc.x_min), tuple(mc.x_max)) if mc is not None and hasattr(mc, "x_min") else None
+    out["constraints"] = constraint_report(exp.config, u, log, box)
+    if has_truth:
+        out.update(_final_pose_report(log))
+    out["estimation"] = estimation_report(exp, log, instants[:-1]) if has_truth else None
+    out.update(world_report(exp))
+    out["faults"] = fault_report(exp)
+    sim = simulated_report(exp.robot)
+    robot_timing = sim.pop("timing", {})
+    out.update(sim)
+    out["timing"] = _timing_report(exp, robot_timing, t_end)
+    return out
+
+
+def _run_description(exp: Experiment, t_end: float, samples: int, mpc_steps: int) -> dict[str, Any]:
+    """What ran: controller, plant, reference, estimate, seed, rates, start pose and durations [s]."""
+    cfg = exp.config
+    return {
         "controller": cfg.controller.kind,
         "plant": cfg.robot.plant,
         "trajectory": cfg.reference.kind,
@@ -301,14 +322,21 @@ def summarize(exp: Experiment, log: RunLog, steps: list[StepRecord]) -> dict[str
         "noise": cfg.estimator.noise,
         "noise_distribution": cfg.estimator.distribution,
         "seed": cfg.run.seed,
-        "ts": ts,
+        "ts": exp.ts,
         "horizon": exp.horizon,
         "pid_period": exp.pid_period,
         "x0": exp.x0.tolist(),
         "duration_planned": exp.duration,
         "duration": t_end,
-        "samples": n,
-        "mpc_steps": len(steps),
+        "samples": samples,
+        "mpc_steps": mpc_steps,
+    }
+
+
+def _mse_report(log: RunLog, instants: np.ndarray, has_truth: bool) -> dict[str, Any]:
+    """The MSEs at the MPC ``instants``: of the truth (whole run, after `START_TRANSIENT`), the estimate,
+    the odometry, and the paper's (Table 2)."""
+    return {
         "mse_definition": "mean over the MPC instants t_k = k*Ts (k = 0..N, x0 included) of "
         "(truth - reference)^2, theta error wrapped",
         "mse": mse_at(log, instants, "true") if has_truth else None,
@@ -317,52 +345,55 @@ def summarize(exp: Experiment, log: RunLog, steps: list[StepRecord]) -> dict[str
         "mse_odometry": mse_at(log, instants, "odom"),
         "paper_mse": PAPER_MSE,
     }
+
+
+def _solve_time_report(results: list[Any]) -> dict[str, float] | None:
+    """The MPC solve times [s]: mean, p50, p99, max and the first; None without an MPC step."""
     st = np.array([r.solve_time for r in results], dtype=float)
-    out["solve_time"] = (
-        {
-            "mean": float(st.mean()),
-            "p50": float(np.percentile(st, 50)),
-            "p99": float(np.percentile(st, 99)),
-            "max": float(st.max()),
-            "first": float(st[0]),
-        }
-        if st.size
-        else None
-    )
+    if not st.size:
+        return None
+    return {
+        "mean": float(st.mean()),
+        "p50": float(np.percentile(st, 50)),
+        "p99": float(np.percentile(st, 99)),
+        "max": float(st.max()),
+        "first": float(st[0]),
+    }
+
+
+def _fallback_report(steps: list[StepRecord]) -> dict[str, Any]:
+    """How the MPC steps ended: counts per mode and per solver status, the first failure's time [s]."""
+    results = [s.result for s in steps]
     modes = [r.mode for r in results]
     failures = [s.t for s in steps if not s.result.solved]
     statuses: dict[str, int] = {}
     for r in results:
         statuses[r.status] = statuses.get(r.status, 0) + 1
-    out["fallback"] = {
+    return {
         "solved": modes.count("solved"),
         "shifted": modes.count("shifted"),
         "stopping": modes.count("stopping"),
         "first_failure_t": float(failures[0]) if failures else None,
         "statuses": statuses,
     }
-    u = np.array([r.u for r in results], dtype=float).reshape(-1, 3)
-    mc = getattr(exp.mpc, "config", None)
-    box = (tuple(mc.x_min), tuple(mc.x_max)) if mc is not None and hasattr(mc, "x_min") else None
-    out["constraints"] = constraint_report(cfg, u, log, box)
-    if has_truth:
-        final = np.array([log["x_true"][-1], log["y_true"][-1], log["theta_true"][-1]])
-        odo = np.array([log["x_odom"][-1], log["y_odom"][-1], log["theta_odom"][-1]])
-        out["final_pose"] = final.tolist()
-        out["odometry_error_final"] = (odo - final).tolist()
-    out["estimation"] = estimation_report(exp, log, instants[:-1]) if has_truth else None
-    out.update(world_report(exp))
-    out["faults"] = fault_report(exp)
-    sim = simulated_report(exp.robot)
-    robot_timing = sim.pop("timing", {})
-    out.update(sim)
+
+
+def _final_pose_report(log: RunLog) -> dict[str, list[float]]:
+    """The true final pose (x, y [m], θ [rad]) and the odometry's error there."""
+    final = np.array([log["x_true"][-1], log["y_true"][-1], log["theta_true"][-1]])
+    odo = np.array([log["x_odom"][-1], log["y_odom"][-1], log["theta_odom"][-1]])
+    return {"final_pose": final.tolist(), "odometry_error_final": (odo - final).tolist()}
+
+
+def _timing_report(exp: Experiment, robot_timing: dict[str, float], t_end: float) -> dict[str, float]:
+    """Where the wall time went [s]: physics, control (MPC + PID), sampling, diagnosis, bookkeeping."""
     wall, mpc, sampling = exp.timing.wall, exp.timing.mpc, exp.timing.sampling
     physics = robot_timing.get("physics", math.nan)
     pid = robot_timing.get("pid", math.nan)
     known = (
         mpc + sampling + (physics if math.isfinite(physics) else 0.0) + (pid if math.isfinite(pid) else 0.0)
     )
-    out["timing"] = {
+    return {
         "wall_s": wall,
         "real_time_factor": t_end / wall if wall > 0 else math.nan,
         "physics_s": physics,
@@ -373,7 +404,6 @@ def summarize(exp: Experiment, log: RunLog, steps: list[StepRecord]) -> dict[str
         "diagnosis_s": exp.diagnosis.cost if exp.diagnosis is not None else 0.0,
         "bookkeeping_s": wall - known,
     }
-    return out
 
 
 def estimation_report(exp: Experiment, log: RunLog, times: np.ndarray) -> dict[str, Any]:

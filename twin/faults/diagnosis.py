@@ -304,6 +304,21 @@ class DiagnosisMonitor:
             return new
         meas = rd.wheel_measured.tolist()
         sp = rd.wheel_set_point.tolist()
+        r_model = self._model_residuals(meas, sp)
+        gyro = None if rd.gyro is None else float(rd.gyro[2])
+        r_yaw = math.nan if gyro is None else self._yaw_residual(gyro, meas)
+        eff = None if rd.motor_effort is None else rd.motor_effort.tolist()
+        self._log_residuals(meas, sp, r_model, r_yaw, command)
+        self.samples += 1
+        self._wheel_test(new, t, meas, sp, r_model, r_yaw, eff)
+        self._noise_test(new, t, r_model)
+        if gyro is not None:
+            self._yaw_test(new, t, meas, r_model, r_yaw)
+        self.cost += time.perf_counter() - t0
+        return new
+
+    def _model_residuals(self, meas: list[float], sp: list[float]) -> list[float]:
+        """Step each wheel's motor model over the period: measured − modelled speed per wheel [rad/s]."""
         lim, gain, taus = self._limit, self._k, self._taus
         r_model = [0.0, 0.0, 0.0]
         target = [min(max(sp[i], -lim), lim) for i in range(3)]
@@ -314,13 +329,18 @@ class DiagnosisMonitor:
             mean, self._w[i] = lagged_ramp(u0[i], u1[i], self._w[i], t_ramp, self.dt, taus[i])
             r_model[i] = meas[i] - gain[i] * mean
         self._u = u1
-        gyro = None if rd.gyro is None else float(rd.gyro[2])
-        r_yaw = math.nan
-        if gyro is not None:
-            g_mean = gyro if self._gyro_prev is None else 0.5 * (gyro + self._gyro_prev)
-            self._gyro_prev = gyro
-            r_yaw = g_mean - self._yaw_gain * (meas[0] + meas[1] + meas[2])
-        eff = None if rd.motor_effort is None else rd.motor_effort.tolist()
+        return r_model
+
+    def _yaw_residual(self, gyro: float, meas: list[float]) -> float:
+        """The gyro's yaw rate (mean over the period) − the encoders' [rad/s]."""
+        g_mean = gyro if self._gyro_prev is None else 0.5 * (gyro + self._gyro_prev)
+        self._gyro_prev = gyro
+        return g_mean - self._yaw_gain * (meas[0] + meas[1] + meas[2])
+
+    def _log_residuals(
+        self, meas: list[float], sp: list[float], r_model: list[float], r_yaw: float, command: Any
+    ) -> None:
+        """The PID, model, yaw and (with ``command``) twist residuals into `last`."""
         last = self.last
         for i in range(3):
             last[_PID_COLS[i]] = sp[i] - meas[i]
@@ -332,8 +352,9 @@ class DiagnosisMonitor:
             for k, name in enumerate(("rvx_twist", "rvy_twist", "romega_twist")):
                 jk = j[k]
                 last[name] = cmd[k] - (jk[0] * meas[0] + jk[1] * meas[1] + jk[2] * meas[2])
-        self.samples += 1
-        # fast wheel test
+
+    def _eligible(self, meas: list[float], r_model: list[float], eff: list[float] | None) -> list[float]:
+        """|r_model| per wheel, 0 for a healthy motor at its torque limit; tracks the speed peak."""
         stall = STALL * self._torque_limit
         eligible = [abs(r) for r in r_model]
         if eff is not None:
@@ -345,6 +366,21 @@ class DiagnosisMonitor:
             worst = max(map(min, zip(*self._recent, strict=True)))
             if worst > self.peaks["speed"]:
                 self.peaks["speed"] = worst
+        return eligible
+
+    def _wheel_test(
+        self,
+        new: list[Detection],
+        t: float,
+        meas: list[float],
+        sp: list[float],
+        r_model: list[float],
+        r_yaw: float,
+        eff: list[float] | None,
+    ) -> None:
+        """The fast wheel test: each wheel's samples over threshold, counted until ``confirm`` classifies."""
+        eligible = self._eligible(meas, r_model, eff)
+        gain = self._k
         for i in range(3):
             over = eligible[i] > self.th.speed_threshold
             # what the motor is asked is the ramped set point, not yet the PID's output
@@ -360,23 +396,28 @@ class DiagnosisMonitor:
             ):
                 self._plateau_test(new, i, t, eff[i], r_model[i])
             if over:
-                if self._count[i] == 0:
-                    self._onset[i] = t - self.dt
-                    self._window[i] = []
-                self._count[i] += 1
-                self._window[i].append(
-                    (r_model[i], meas[i], r_yaw, math.nan if eff is None else eff[i], sp[i])
-                )
-                if self._count[i] >= self.th.confirm and i + 1 not in self._faulty:
-                    found = self._classify(i)
-                    if found is not None:
-                        kind, value, why = found
-                        new.append(self._confirm(kind, i + 1, t, self._onset[i], value, why))
-                    else:  # slide the window: the last `confirm` samples decide
-                        self._window[i] = self._window[i][1:]
+                e = math.nan if eff is None else eff[i]
+                self._count_over(new, i, t, (r_model[i], meas[i], r_yaw, e, sp[i]))
             else:
                 self._count[i] = 0
-        # noise statistic: RMS of the sample-to-sample change and the mean, over NOISE_WINDOW
+
+    def _count_over(self, new: list[Detection], i: int, t: float, sample: tuple[float, ...]) -> None:
+        """Wheel i over its threshold: into its window; at ``confirm`` samples, classify or slide."""
+        if self._count[i] == 0:
+            self._onset[i] = t - self.dt
+            self._window[i] = []
+        self._count[i] += 1
+        self._window[i].append(sample)
+        if self._count[i] >= self.th.confirm and i + 1 not in self._faulty:
+            found = self._classify(i)
+            if found is not None:
+                kind, value, why = found
+                new.append(self._confirm(kind, i + 1, t, self._onset[i], value, why))
+            else:  # slide the window: the last `confirm` samples decide
+                self._window[i] = self._window[i][1:]
+
+    def _slide_noise_window(self, r_model: list[float]) -> None:
+        """This sample's squared change and residual into the NOISE_WINDOW sums, the oldest out."""
         n = self._n_noise
         rp = self._r_prev
         dr2 = ((r_model[0] - rp[0]) ** 2, (r_model[1] - rp[1]) ** 2, (r_model[2] - rp[2]) ** 2)
@@ -391,6 +432,12 @@ class DiagnosisMonitor:
         for i in range(3):
             self._sum_dr2[i] += dr2[i]
             self._sum_r[i] += r_model[i]
+
+    def _noise_test(self, new: list[Detection], t: float, r_model: list[float]) -> None:
+        """The encoder noise test: RMS of the sample-to-sample change and the mean, over NOISE_WINDOW."""
+        self._slide_noise_window(r_model)
+        n = self._n_noise
+        last = self.last
         full = len(self._dr2) == n
         for i in range(3):
             noise = math.sqrt(max(0.0, self._sum_dr2[i]) / len(self._dr2))
@@ -405,45 +452,50 @@ class DiagnosisMonitor:
                     self._slow(
                         new, "encoder_noise", i + 1, t, hit, noise / math.sqrt(2.0), NOISE_HOLD * self.th.hold
                     )
-        # yaw regression bank
-        if gyro is not None:
-            if max(abs(r_model[0]), abs(r_model[1]), abs(r_model[2])) <= SLIP_GATE:
-                self._fit(meas, r_yaw * self.dt)
-                self._seen += self.dt
-            worn = [-self._th[i][0] / self._yaw_gain for i in range(3)]
-            bias = self._b0
-            for i in range(3):
-                last[_WORN_COLS[i]] = worn[i]
-            last["gyro_bias_est"] = bias
-            if self._seen >= WARMUP:
-                errs = self._err[1:]
-                best = errs.index(min(errs))
-                explained = errs[best] < FIT_RATIO * self._err[0]
-                if explained:
-                    self.peaks["worn"] = max(self.peaks["worn"], worn[best])
-                if self._err[0] > 0 and worn[best] > self.th.worn_threshold:
-                    self.peaks["fit_ratio"] = min(self.peaks["fit_ratio"], errs[best] / self._err[0])
-                for i in range(3):
-                    hit = worn[i] > self.th.worn_threshold and best == i and explained
-                    hit = hit and i + 1 not in self._faulty
-                    if hit or self._over_since:
-                        self._slow(new, "worn", i + 1, t, hit, worn[i])
-                worn_like = (explained and worn[best] > self.th.worn_threshold) or errs[
-                    best
-                ] < BIAS_RATIO * self._err[0]
-                if not worn_like:
-                    self.peaks["bias"] = max(self.peaks["bias"], abs(bias))
-                self._slow(
-                    new,
-                    "gyro_bias",
-                    None,
-                    t,
-                    abs(bias) > self.th.bias_threshold and not worn_like,
-                    bias,
-                    hold=BIAS_HOLD * self.th.hold,
-                )
-        self.cost += time.perf_counter() - t0
-        return new
+
+    def _yaw_test(
+        self, new: list[Detection], t: float, meas: list[float], r_model: list[float], r_yaw: float
+    ) -> None:
+        """The yaw regression bank: a worn wheel or a gyro bias from the fits of the yaw residual."""
+        last = self.last
+        if max(abs(r_model[0]), abs(r_model[1]), abs(r_model[2])) <= SLIP_GATE:
+            self._fit(meas, r_yaw * self.dt)
+            self._seen += self.dt
+        worn = [-self._th[i][0] / self._yaw_gain for i in range(3)]
+        bias = self._b0
+        for i in range(3):
+            last[_WORN_COLS[i]] = worn[i]
+        last["gyro_bias_est"] = bias
+        if self._seen >= WARMUP:
+            self._worn_or_bias(new, t, worn, bias)
+
+    def _worn_or_bias(self, new: list[Detection], t: float, worn: list[float], bias: float) -> None:
+        """Which fit explains the yaw residual: a worn wheel (its fit) or a gyro bias (every fit alike)."""
+        errs = self._err[1:]
+        best = errs.index(min(errs))
+        explained = errs[best] < FIT_RATIO * self._err[0]
+        if explained:
+            self.peaks["worn"] = max(self.peaks["worn"], worn[best])
+        if self._err[0] > 0 and worn[best] > self.th.worn_threshold:
+            self.peaks["fit_ratio"] = min(self.peaks["fit_ratio"], errs[best] / self._err[0])
+        for i in range(3):
+            hit = worn[i] > self.th.worn_threshold and best == i and explained
+            hit = hit and i + 1 not in self._faulty
+            if hit or self._over_since:
+                self._slow(new, "worn", i + 1, t, hit, worn[i])
+        worn_fit = explained and worn[best] > self.th.worn_threshold
+        worn_like = worn_fit or errs[best] < BIAS_RATIO * self._err[0]
+        if not worn_like:
+            self.peaks["bias"] = max(self.peaks["bias"], abs(bias))
+        self._slow(
+            new,
+            "gyro_bias",
+            None,
+            t,
+            abs(bias) > self.th.bias_threshold and not worn_like,
+            bias,
+            hold=BIAS_HOLD * self.th.hold,
+        )
 
     # ------------------------------------------------------------------------------------ internals
     def _fit(self, meas: list[float], y: float) -> None:
