@@ -205,10 +205,8 @@ MAX_FUNCTION_LINES = 80
 KNOWN_LONG = {
     # (file under twin/, qualified name): being split (the item 7); the list only shrinks
     ("experiments/record.py", "summarize"),
-    ("experiments/team.py", "build_team"),
     ("faults/diagnosis.py", "DiagnosisMonitor.update"),
     ("robot/sim.py", "Twin._bind"),
-    ("robot/sim.py", "_apply_params"),
 }
 
 

@@ -788,28 +788,54 @@ def _start(cfg: ExperimentConfig, world: Any) -> np.ndarray:
 
 def build_team(config: TeamConfig) -> Team:
     """The fleet and every robot's stack, ready to step (see the module docstring)."""
-    from twin.control.pid import PIDGains, WheelPID
-    from twin.estimation.injected import StateEstimator
-    from twin.experiments.loop import build, make_controller, make_reference
-    from twin.robot.fleet import Fleet, Member
-    from twin.robot.plants import TwinRobot
-
     members = config.members
-    first = members[0].config
-    world = load_config_world(first.world)
+    world = load_config_world(members[0].config.world)
     if world is not None:
         world.validate()
+    fleet = _team_fleet(config, world)
+    refs, follow = _scenario_references(config, world, fleet)
+    board: dict[str, tuple[int, np.ndarray]] = {}
+    experiments, traces = [], []
+    for i in range(len(members)):
+        exp, trace = _member_experiment(config, i, fleet, world, refs[i], board)
+        experiments.append(exp)
+        traces.append(trace)
+    if isinstance(follow, MarkerFollowReference):
+        experiments[[m.role for m in members].index("follower")].add_observer(follow)
+    elif follow is not None:
+        experiments[[m.role for m in members].index("leader")].add_observer(follow)
+    _check_starts_apart(members, [e.x0 for e in experiments])
+    n = max(e.n_steps for e in experiments)  # one run length for all: the longest
+    for m, e in zip(members, experiments, strict=True):
+        e.n_steps = 0 if m.role == PARKED else n
+    return Team(config, fleet, experiments, traces, world=world, follow=follow)
+
+
+def _team_fleet(config: TeamConfig, world: Any) -> Any:
+    """The `twin.robot.fleet.Fleet` of the team's robots in ``world`` (a follow scenario's leader wears
+    `LEADER_MARKER` on its back when the follower sees it by marker)."""
+    from twin.robot.fleet import Fleet, Member
+
+    first = config.members[0].config
     marked = config.scenario.kind == "follow" and config.scenario.leader_source == "marker"
-    fleet = Fleet(
+    return Fleet(
         [
             Member(m.name, m.config.robot.params(), LEADER_MARKER if marked and m.role == "leader" else None)
-            for m in members
+            for m in config.members
         ],
         control_period=first.pid_period,
         world=world,
         sensor_seed=first.run.seed,
         floor_friction=first.robot.floor,
     )
+
+
+def _scenario_references(config: TeamConfig, world: Any, fleet: Any) -> tuple[list[Any], Any]:
+    """Per robot the reference its scenario gives it (None: its own configured one), and the follower's
+    `FollowReference` (None outside a follow scenario)."""
+    from twin.experiments.loop import make_reference
+
+    members = config.members
     refs: list[Any] = [None] * len(members)
     follow = None
     if config.scenario.kind == "rendezvous":
@@ -824,53 +850,76 @@ def build_team(config: TeamConfig) -> Team:
     elif config.scenario.kind == "follow":
         roles = [m.role for m in members]
         li, fi = roles.index("leader"), roles.index("follower")
-        lead_cfg, fol_cfg = members[li].config, members[fi].config
-        lead_ref = make_reference(lead_cfg, world)
-        lead_start = _start(lead_cfg, world)
-        if fol_cfg.reference.x0 is None:
-            raise ConfigError("scenario follow: the follower needs its start (robots.reference.x0)")
-        duration = lead_cfg.run.duration if lead_cfg.run.duration is not None else float(lead_ref.duration)
-        est = lead_cfg.estimator
-        noise = StateEstimator(
-            "truth", scale=est.noise, distribution=est.distribution, seed=fol_cfg.run.seed + 1000
+        refs[li], follow = _follow_references(config, world, fleet, li, fi)
+        refs[fi] = follow
+    return refs, follow
+
+
+def _follow_references(
+    config: TeamConfig, world: Any, fleet: Any, li: int, fi: int
+) -> tuple[Any, FollowReference]:
+    """The leader's (robot ``li``) own reference and the follower's (robot ``fi``) reference behind it:
+    from the leader's pose as communicated (with the leader's estimation error) or seen by marker."""
+    from twin.estimation.injected import StateEstimator
+    from twin.experiments.loop import make_reference
+
+    members = config.members
+    lead_cfg, fol_cfg = members[li].config, members[fi].config
+    lead_ref = make_reference(lead_cfg, world)
+    lead_start = _start(lead_cfg, world)
+    if fol_cfg.reference.x0 is None:
+        raise ConfigError("scenario follow: the follower needs its start (robots.reference.x0)")
+    duration = lead_cfg.run.duration if lead_cfg.run.duration is not None else float(lead_ref.duration)
+    est = lead_cfg.estimator
+    noise = StateEstimator(
+        "truth", scale=est.noise, distribution=est.distribution, seed=fol_cfg.run.seed + 1000
+    )
+    if config.scenario.leader_source == "marker":
+        follow: FollowReference = MarkerFollowReference(
+            np.array(fol_cfg.reference.x0), lead_start, duration, config.scenario, fleet,
+            members[fi].name, lead_cfg.robot.params().body_radius, fol_cfg.robot.params(),
+        )  # fmt: skip
+    else:
+        follow = FollowReference(np.array(fol_cfg.reference.x0), lead_start, duration, config.scenario, noise)
+    return lead_ref, follow
+
+
+def _member_experiment(
+    config: TeamConfig,
+    i: int,
+    fleet: Any,
+    world: Any,
+    reference: Any,
+    board: dict[str, tuple[int, np.ndarray]],
+) -> tuple[Any, Trace]:
+    """Robot ``i``'s stack on its robot of ``fleet`` (a `CooperativeMPC` sharing ``board`` when the
+    scenario is cooperative) and the `Trace` watching it."""
+    from twin.control.pid import PIDGains, WheelPID
+    from twin.experiments.loop import build, make_controller
+    from twin.robot.plants import TwinRobot
+
+    m = config.members[i]
+    c = m.config
+    mpc = None
+    if config.scenario.cooperative:
+        slots = max(c.controller.half_plane_slots, len(config.members) - 1)
+        c = c.with_overrides({"controller.half_plane_slots": slots})
+        params = c.robot.params()
+        mpc = CooperativeMPC(
+            make_controller(c, world), m.name, board, params.bumper_radius, c.avoidance.margin
         )
-        if config.scenario.leader_source == "marker":
-            follow = MarkerFollowReference(
-                np.array(fol_cfg.reference.x0), lead_start, duration, config.scenario, fleet,
-                members[fi].name, lead_cfg.robot.params().body_radius, fol_cfg.robot.params(),
-            )  # fmt: skip
-        else:
-            follow = FollowReference(
-                np.array(fol_cfg.reference.x0), lead_start, duration, config.scenario, noise
-            )
-        refs[li], refs[fi] = lead_ref, follow
-    experiments, traces = [], []
-    starts = []
-    board: dict[str, tuple[int, np.ndarray]] = {}
-    for i, m in enumerate(members):
-        c = m.config
-        mpc = None
-        if config.scenario.cooperative:
-            slots = max(c.controller.half_plane_slots, len(members) - 1)
-            c = c.with_overrides({"controller.half_plane_slots": slots})
-            params = c.robot.params()
-            mpc = CooperativeMPC(
-                make_controller(c, world), m.name, board, params.bumper_radius, c.avoidance.margin
-            )
-        robot = TwinRobot(
-            fleet[i],
-            WheelPID(c.pid_period, PIDGains(kp=c.pid.kp, ki=c.pid.ki), limit=fleet[i].wheel_speed_limit),
-        )
-        exp = build(c, robot=robot, reference=refs[i], mpc=mpc, world=world)
-        trace = Trace()
-        exp.add_observer(trace)
-        experiments.append(exp)
-        traces.append(trace)
-        starts.append(exp.x0)
-    if isinstance(follow, MarkerFollowReference):
-        experiments[[m.role for m in members].index("follower")].add_observer(follow)
-    elif follow is not None:
-        experiments[[m.role for m in members].index("leader")].add_observer(follow)
+    robot = TwinRobot(
+        fleet[i],
+        WheelPID(c.pid_period, PIDGains(kp=c.pid.kp, ki=c.pid.ki), limit=fleet[i].wheel_speed_limit),
+    )
+    exp = build(c, robot=robot, reference=reference, mpc=mpc, world=world)
+    trace = Trace()
+    exp.add_observer(trace)
+    return exp, trace
+
+
+def _check_starts_apart(members: tuple[TeamMember, ...], starts: list[np.ndarray]) -> None:
+    """ConfigError when two robots start closer than two robot radii (centre to centre)."""
     radius = max(m.config.robot.params().bumper_radius for m in members)
     for i in range(len(starts)):
         for j in range(i):
@@ -880,10 +929,6 @@ def build_team(config: TeamConfig) -> Team:
                     f"robots {members[j].name!r} and {members[i].name!r} start {d:.3f} m apart, closer "
                     f"than two robot radii ({2 * radius:.3f} m)"
                 )
-    n = max(e.n_steps for e in experiments)  # one run length for all: the longest
-    for m, e in zip(members, experiments, strict=True):
-        e.n_steps = 0 if m.role == PARKED else n
-    return Team(config, fleet, experiments, traces, world=world, follow=follow)
 
 
 ROBOTS_DIR = "robots"

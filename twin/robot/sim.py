@@ -133,16 +133,33 @@ def roller_name(wheel: int, row: int, k: int) -> str:
 def _apply_params(spec: mujoco.MjSpec, p: RobotParams) -> None:
     """Write every robot number of ``p`` into the robot of ``spec`` (the MJCF's values are placeholders)."""
     spec.option.timestep = p.timestep
-    r0 = p.wheel_radius
+    base = _apply_base(spec, p)
+    _apply_body_geoms(spec, p)
+    for i in range(len(WHEELS)):
+        hub = _apply_wheel_hub(spec, p, i)
+        _add_rollers(spec, p, i, hub)
+        _apply_motor(spec, p, i)
+    _add_camera(spec, p)
+    _add_distance_sensors(spec, p, base)
+
+
+def _apply_base(spec: mujoco.MjSpec, p: RobotParams) -> mujoco.MjsBody:
+    """The base body from ``p``: at the axle height, its mass, inertia and centre of mass."""
     base = spec.body("base")
     if base is None:
         raise ConfigError("scene has no body named 'base' (the robot)")
     base.pos = [0.0, 0.0, float(np.max(p.wheel_radii))]
     base.mass = p.base_mass
     base.inertia = list(p.base_inertia)
-    base.ipos = [p.com_offset[0], p.com_offset[1], p.base_com_height - r0]
+    base.ipos = [p.com_offset[0], p.com_offset[1], p.base_com_height - p.wheel_radius]
     base.explicitinertial = True
-    # chassis from the bumper's top to body_height; bumper strip and its touch site around the foot
+    return base
+
+
+def _apply_body_geoms(spec: mujoco.MjSpec, p: RobotParams) -> None:
+    """The chassis from the bumper's top to `RobotParams.body_height`, the bumper strip and its touch
+    site around the foot, their contact parameters with the world, and the decorations on top."""
+    r0 = p.wheel_radius
     lo, hi = p.bumper_span
     for name, radius, z0, z1 in (
         ("chassis", p.body_radius, hi, p.body_height),
@@ -165,7 +182,31 @@ def _apply_params(spec: mujoco.MjSpec, p: RobotParams) -> None:
         g = spec.geom(name)
         half = g.size[1] if g.type == mujoco.mjtGeom.mjGEOM_CYLINDER else g.size[2]
         g.pos = [g.pos[0], g.pos[1], p.body_height - r0 + half]
-    # wheels at L (cos a, sin a); local x up, y the driving direction, z the hinge axis pointing inwards
+
+
+def _apply_wheel_hub(spec: mujoco.MjSpec, p: RobotParams, i: int) -> mujoco.MjsBody:
+    """Wheel ``i``'s hub body at L (cos a, sin a) with its inertia and hinge armature, its old rollers
+    deleted. Local x points up, y along the driving direction, z along the hinge axis inwards."""
+    a = p.wheel_angles[i]
+    b = spec.body(WHEELS[i])
+    b.pos = [p.wheel_distance * math.cos(a), p.wheel_distance * math.sin(a), 0.0]
+    axes = np.column_stack(
+        [[0.0, 0.0, 1.0], [-math.sin(a), math.cos(a), 0.0], [-math.cos(a), -math.sin(a), 0.0]]
+    )
+    _set_quat(b, _quat_of_matrix(axes))
+    b.mass = p.wheel_hub_mass
+    b.inertia = list(p.wheel_hub_inertia)
+    b.ipos = [0.0, 0.0, 0.0]
+    b.explicitinertial = True
+    spec.joint(WHEELS[i]).armature = p.motor_armature
+    for child in [c for c in b.bodies if "_roller_" in c.name]:
+        spec.delete(child)
+    return b
+
+
+def _add_rollers(spec: mujoco.MjSpec, p: RobotParams, i: int, hub: mujoco.MjsBody) -> None:
+    """Wheel ``i``'s passive rollers on ``hub``: `RobotParams.roller_rows` rows, each turned by a
+    fraction of the roller pitch, scaled by the wheel's radius scale, with the wheel's roller friction."""
     n_rows, n_per_row = p.roller_rows, p.rollers_per_row
     rc, rr, h = p.roller_centre_radius, p.roller_radius, p.roller_half_length
     offsets = np.linspace(p.roller_row_offset, -p.roller_row_offset, n_rows) if n_rows > 1 else [0.0]
@@ -174,60 +215,54 @@ def _apply_params(spec: mujoco.MjSpec, p: RobotParams) -> None:
     geom_quat = _quat_of_matrix(
         np.column_stack([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
     )  # capsule axis: body y
-    for i, (name, a) in enumerate(zip(WHEELS, p.wheel_angles, strict=True)):
-        w = p.wheel(i)
-        b = spec.body(name)
-        b.pos = [p.wheel_distance * math.cos(a), p.wheel_distance * math.sin(a), 0.0]
-        axes = np.column_stack(
-            [[0.0, 0.0, 1.0], [-math.sin(a), math.cos(a), 0.0], [-math.cos(a), -math.sin(a), 0.0]]
-        )
-        _set_quat(b, _quat_of_matrix(axes))
-        b.mass = p.wheel_hub_mass
-        b.inertia = list(p.wheel_hub_inertia)
-        b.ipos = [0.0, 0.0, 0.0]
-        b.explicitinertial = True
-        spec.joint(name).armature = p.motor_armature
-        for child in [c for c in b.bodies if "_roller_" in c.name]:
-            spec.delete(child)
-        s = w.radius_scale
-        mu = p.roller_friction if w.roller_friction is None else w.roller_friction
-        for row, z in enumerate(offsets):
-            phase = 2.0 * math.pi * row / (n_rows * n_per_row)
-            for k in range(n_per_row):
-                ang = phase + 2.0 * math.pi * k / n_per_row
-                rb = b.add_body(
-                    name=roller_name(i, row, k),
-                    pos=[s * rc * math.cos(ang), s * rc * math.sin(ang), z],
-                    quat=_quat_z(ang),
-                )
-                rb.add_joint(
-                    name=rb.name.replace("_roller_", "_roll_"),  # as the MJCF's replicate names them
-                    default=joint_class,
-                    damping=p.roller_damping,
-                    armature=p.roller_armature,
-                )
-                g = rb.add_geom(
-                    name=rb.name,
-                    default=roller_class,
-                    size=[s * rr, s * h, 0.0],
-                    quat=geom_quat,
-                    mass=p.roller_mass,
-                )
-                g.friction = [mu, g.friction[1], g.friction[2]]
-        act = spec.actuator(MOTORS[i])
-        act.gear = [p.gear_ratio, 0, 0, 0, 0, 0]
-        act.ctrlrange = [-_motor_speed_limit(p), _motor_speed_limit(p)]
-        act.forcerange = [-w.torque_limit, w.torque_limit]
-        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        gain = np.zeros(10)
-        gain[0] = w.kv * w.loop_gain  # the servo settles at loop_gain × its set point
-        bias = np.zeros(10)
-        bias[2] = -w.kv
-        dyn = np.zeros(10)
-        dyn[0] = w.response_time  # the lag behind the controller's ramp (`RobotParams.motor_lag` nominal)
-        act.gainprm, act.biasprm, act.dynprm = gain, bias, dyn
-    _add_camera(spec, p)
-    # IR rangefinders on the chassis wall, at wheel-axle height, one per direction in params
+    w = p.wheel(i)
+    s = w.radius_scale
+    mu = p.roller_friction if w.roller_friction is None else w.roller_friction
+    for row, z in enumerate(offsets):
+        phase = 2.0 * math.pi * row / (n_rows * n_per_row)
+        for k in range(n_per_row):
+            ang = phase + 2.0 * math.pi * k / n_per_row
+            rb = hub.add_body(
+                name=roller_name(i, row, k),
+                pos=[s * rc * math.cos(ang), s * rc * math.sin(ang), z],
+                quat=_quat_z(ang),
+            )
+            rb.add_joint(
+                name=rb.name.replace("_roller_", "_roll_"),  # as the MJCF's replicate names them
+                default=joint_class,
+                damping=p.roller_damping,
+                armature=p.roller_armature,
+            )
+            g = rb.add_geom(
+                name=rb.name,
+                default=roller_class,
+                size=[s * rr, s * h, 0.0],
+                quat=geom_quat,
+                mass=p.roller_mass,
+            )
+            g.friction = [mu, g.friction[1], g.friction[2]]
+
+
+def _apply_motor(spec: mujoco.MjSpec, p: RobotParams, i: int) -> None:
+    """Wheel ``i``'s motor: gear, speed and torque limits, and its velocity servo with its lag."""
+    w = p.wheel(i)
+    act = spec.actuator(MOTORS[i])
+    act.gear = [p.gear_ratio, 0, 0, 0, 0, 0]
+    act.ctrlrange = [-_motor_speed_limit(p), _motor_speed_limit(p)]
+    act.forcerange = [-w.torque_limit, w.torque_limit]
+    act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    gain = np.zeros(10)
+    gain[0] = w.kv * w.loop_gain  # the servo settles at loop_gain × its set point
+    bias = np.zeros(10)
+    bias[2] = -w.kv
+    dyn = np.zeros(10)
+    dyn[0] = w.response_time  # the lag behind the controller's ramp (`RobotParams.motor_lag` nominal)
+    act.gainprm, act.biasprm, act.dynprm = gain, bias, dyn
+
+
+def _add_distance_sensors(spec: mujoco.MjSpec, p: RobotParams, base: mujoco.MjsBody) -> None:
+    """The IR rangefinders ``ir1``.. on the chassis wall at the wheel-axle height, one per direction of
+    `RobotParams.distance_sensor_angles_deg`: a site on ``base`` looking out and its sensor."""
     for n, ang in enumerate(np.deg2rad(p.distance_sensor_angles_deg), start=1):
         c, sn = math.cos(ang), math.sin(ang)
         ray = np.column_stack([[-sn, c, 0.0], [0.0, 0.0, 1.0], [c, sn, 0.0]])  # site z along the ray
