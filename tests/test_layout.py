@@ -206,7 +206,6 @@ KNOWN_LONG = {
     # (file under twin/, qualified name): being split (the item 7); the list only shrinks
     ("experiments/record.py", "summarize"),
     ("faults/diagnosis.py", "DiagnosisMonitor.update"),
-    ("robot/sim.py", "Twin._bind"),
 }
 
 

@@ -696,7 +696,6 @@ class Twin(WheelState):
         """Index the robot named ``prefix`` in ``m`` (every accessor of the twin reads through these)."""
         self.prefix = prefix
         self.fleet = fleet
-        n = self._n
         self.contact_pairs = contact_pairs and m.npair > 0
         self.lazy_sensors = lazy_sensors
         if lazy_sensors:
@@ -706,34 +705,54 @@ class Twin(WheelState):
         positive("control_period", control_period)
         self.n_substeps = multiple_of("control_period", control_period, self.timestep, "timestep")
         self.control_period = self.n_substeps * self.timestep
+        self._bind_base(m)
+        self._bind_motors(m)
+        self._bind_sensors(m)
+        self._bind_rollers(m)
+        self._init_wheel_state(m)
+        self.sensor_seed = sensor_seed
+        self._bind_world(m, world, fleet)
+        self._bind_body(m, fleet)
+        self.reset()
 
-        root = m.joint(n("root"))
+    def _bind_base(self, m: mujoco.MjModel) -> None:
+        """The base's free joint, its IMU frame and its height as built."""
+        root = m.joint(self._n("root"))
         self._qadr = int(root.qposadr[0])
         self._vadr = int(root.dofadr[0])
         imu_rot = np.zeros(9)
-        mujoco.mju_quat2Mat(imu_rot, m.site(n("imu")).quat)
+        mujoco.mju_quat2Mat(imu_rot, m.site(self._n("imu")).quat)
         self._imu_rot_t = imu_rot.reshape(3, 3).T.copy()  # base frame -> IMU frame
+        self._base_height = float(m.body(self._n("base")).pos[2])
+
+    def _bind_motors(self, m: mujoco.MjModel) -> None:
+        """The wheel hinges and their motors, the gear and the wheel speed limit [rad/s]."""
+        n = self._n
         self._wheel_qadr = np.array([m.joint(n(w)).qposadr[0] for w in WHEELS])
         self._wheel_vadr = np.array([m.joint(n(w)).dofadr[0] for w in WHEELS])
         self._motor_ids = np.array([m.actuator(n(a)).id for a in MOTORS])
         ids = self._motor_ids.tolist()
         contiguous = ids == list(range(ids[0], ids[0] + len(ids)))
         self._motor_slice = slice(ids[0], ids[-1] + 1) if contiguous else self._motor_ids
+        self._gear = float(m.actuator_gear[self._motor_ids[0], 0])
+        self._ctrl_limit = float(m.actuator_ctrlrange[self._motor_ids[0], 1])
+        self.wheel_speed_limit = self._ctrl_limit / self._gear
+
+    def _bind_sensors(self, m: mujoco.MjModel) -> None:
+        """This robot's sensors' data addresses by name, and its IR sensors' names."""
+        prefix = self.prefix
         self._sensor_adr = {  # this robot's sensors, by their names without the prefix
             m.sensor(i).name[len(prefix) :]: (int(m.sensor_adr[i]), int(m.sensor_dim[i]))
             for i in range(m.nsensor)
             if m.sensor(i).name.startswith(prefix)
         }
         self.distance_sensors = tuple(
-            n(f"ir{k + 1}") for k in range(len(self.params.distance_sensor_angles_deg))
+            self._n(f"ir{k + 1}") for k in range(len(self.params.distance_sensor_angles_deg))
         )
-        self._gear = float(m.actuator_gear[self._motor_ids[0], 0])
-        self._ctrl_limit = float(m.actuator_ctrlrange[self._motor_ids[0], 1])
-        self.wheel_speed_limit = self._ctrl_limit / self._gear
-        self._base_height = float(m.body(n("base")).pos[2])
-        self._counts = self.params.odometry.encoder_counts_per_turn
-        self._odometry = Odometry.of(self.params)
-        # per wheel: the roller bodies and geoms, their compiled geometry, and the floor pairs
+
+    def _bind_rollers(self, m: mujoco.MjModel) -> None:
+        """Per wheel: the roller bodies and geoms, their compiled geometry and their floor pairs."""
+        n = self._n
         n_rollers = self.params.roller_rows * self.params.rollers_per_row
         self._roller_body = [
             np.array(
@@ -749,7 +768,6 @@ class Twin(WheelState):
             np.array([int(m.body_geomadr[b]) for b in bodies]) for bodies in self._roller_body
         ]
         assert all(len(b) == n_rollers for b in self._roller_body)
-        self._built = tuple(self.params.wheel(i) for i in range(3))
         self._compiled_geometry = [
             (m.body_pos[b].copy(), m.geom_size[g].copy(), m.geom_rbound[g].copy(), m.geom_aabb[g].copy())
             for b, g in zip(self._roller_body, self._roller_geom, strict=True)
@@ -761,6 +779,13 @@ class Twin(WheelState):
             else np.zeros(0, dtype=int)
             for geoms in self._roller_geom
         ]
+
+    def _init_wheel_state(self, m: mujoco.MjModel) -> None:
+        """The wheels as built (parameters, pair friction, hinge damping), no faults, no command, the
+        odometry's encoders, nothing travelled."""
+        self._counts = self.params.odometry.encoder_counts_per_turn
+        self._odometry = Odometry.of(self.params)
+        self._built = tuple(self.params.wheel(i) for i in range(3))
         self._pair_friction0 = m.pair_friction.copy()
         self._damping0 = m.dof_damping[self._wheel_vadr].copy()
         self._wheels = list(self._built)
@@ -769,7 +794,9 @@ class Twin(WheelState):
         self._applied_scale = [w.radius_scale for w in self._built]
         self._command = np.zeros(3)
         self._distance = 0.0
-        self.sensor_seed = sensor_seed
+
+    def _bind_world(self, m: mujoco.MjModel, world: World | None, fleet: object | None) -> None:
+        """``world``'s geoms, and the driver of its moving parts (a fleet has one for all its robots)."""
         self.world = world
         self.world_names: WorldNames | None = None
         self._driver = None
@@ -781,7 +808,11 @@ class Twin(WheelState):
             self._world_geoms = np.array([m.geom(g).id for g in self.world_names.geoms], dtype=int)
             if (world.moving or world.robots) and fleet is None:  # a fleet moves them for all its robots
                 self._driver = WorldDriver(m, world, self.world_names)
-        root_body = m.body(n("base")).id
+
+    def _bind_body(self, m: mujoco.MjModel, fleet: object | None) -> None:
+        """The robot's root body and geoms, its share of a fleet's state, and the sensor shortcuts an
+        empty scene allows."""
+        root_body = m.body(self._n("base")).id
         self._root_body = root_body
         self._robot_geom = m.body_rootid[m.geom_bodyid] == root_body
         if fleet is not None:  # this robot's state within the data the fleet's robots share
@@ -798,7 +829,6 @@ class Twin(WheelState):
         others[m.geom("floor").id] = False
         self._ir_blind = not np.any(others)
         self._floor_cylinders = self._bumper_floor_only(m, root_body) if self._ir_blind else None
-        self.reset()
 
     @staticmethod
     def _bumper_floor_only(
