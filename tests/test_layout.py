@@ -202,12 +202,8 @@ def test_every_module_has_a_layer():
 MAX_FUNCTION_LINES = 80
 """Longest function in twin/ in lines, its docstring included (``end_lineno - lineno + 1``)."""
 
-KNOWN_LONG = {
-    # (file under twin/, qualified name): being split (the issue's item 7); the list only shrinks
-    ("experiments/team.py", "build_team"),
-    ("robot/sim.py", "Twin._bind"),
-    ("robot/sim.py", "_apply_params"),
-}
+KNOWN_LONG: set[tuple[str, str]] = set()
+"""(file under twin/, qualified name) of functions allowed over the limit: none (the list only shrinks)."""
 
 
 def _function_lengths(source: str) -> dict[str, int]:
