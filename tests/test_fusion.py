@@ -92,10 +92,12 @@ def test_filter_is_consistent_on_the_lab_task(lab_run):
     # the σ the filter reports is the error it has: over the lab task the true position error lies inside
     # the reported 2σ ellipse for at least 80 % of the samples (a consistent filter: 86.5 %, χ²(2) ≤ 4)
     # and not for all of them (≤ 99.5 %: a σ inflated into uselessness would pass the lower bound alone);
-    # the mean NEES of the pose is within a factor 2 of χ²(3)'s mean 3 (measured: 96.8 %, 1.45)
+    # the mean NEES of the pose against χ²(3)'s mean 3: at most 2× above it (σ under-reading by √2 at
+    # most), at least 3/4 (σ over-reading by 2× at most: the fixes' ×4 weighting is conservative by design)
+    # (measured: 96.8 %, NEES 1.45)
     est = lab_run["estimation"]
     assert 0.80 <= est["within_2sigma"] <= 0.995, est
-    assert 1.5 <= est["nees"] * 2 and est["nees"] <= 6.0, est
+    assert 0.75 <= est["nees"] <= 6.0, est
     # it learnt the odometry's scale: the nominal twin's odometry under-reads by 3.9-4.2 % (README)
     assert est["odometry_scale"] == pytest.approx(1.04, abs=0.01), est
 

@@ -389,7 +389,9 @@ def make_reference(cfg: ExperimentConfig, world: Any = None) -> Any:
             )
         start = cfg.reference.x0 if cfg.reference.x0 is not None else world.start
         goal = cfg.reference.goal if cfg.reference.goal is not None else world.goal
-        return plan(world, start=start, goal=goal, margin=cfg.avoidance.margin)
+        return plan(
+            world, start=start, goal=goal, margin=cfg.avoidance.margin, radius=cfg.robot.params().body_radius
+        )
 
     try:
         return make(cfg.reference.kind, **cfg.reference.params)
@@ -495,7 +497,7 @@ def build(
     n = max(1, round(duration / config.controller.ts))
     x0 = start_pose(config, reference)
     if world is not None:  # before anything runs: a start inside an obstacle would only collide
-        world.check_start(x0, start_pose_name(config))
+        world.check_start(x0, start_pose_name(config), radius=config.robot.params().body_radius)
     if robot is None:
         robot = make_plant_robot(config, world)
     layers = None
@@ -526,7 +528,10 @@ def build(
         from twin.avoidance.layers import WorldMonitor
 
         plant = getattr(robot, "plant", None)
-        exp.monitor = WorldMonitor(world, plant, config.avoidance.goal_tolerance, goal_window=settle)
+        radius = config.robot.params().body_radius
+        exp.monitor = WorldMonitor(
+            world, plant, config.avoidance.goal_tolerance, radius=radius, goal_window=settle
+        )
         exp.monitor.check_reference(planned_reference, n * config.controller.ts, config.pid_period)
         exp.add_observer(exp.monitor)
     if hasattr(estimator, "observe"):
@@ -558,7 +563,8 @@ def _avoidance(
     a = cfg.avoidance
     if "distances" not in robot.capabilities:
         raise ConfigError(f"avoidance.mode = {a.mode!r} needs a robot with distance sensors")
-    sensing = Sensing(robot, a.sensors, getattr(robot, "params", None) or cfg.robot.params())
+    params = getattr(robot, "params", None) or cfg.robot.params()
+    sensing = Sensing(robot, a.sensors, params)
     if sensing.wants_laser and not sensing.use_laser:
         raise ConfigError(f"avoidance.sensors = {a.sensors!r}: this robot has no laser scanner")
     paused = PausedReference(reference)
@@ -566,7 +572,7 @@ def _avoidance(
     obstacle_mpc = replan = None
     if a.mode == "mpc":
         footprints = world.footprints() if world is not None else []
-        obstacle_mpc = ObstacleMPC(mpc, footprints, sensing, a.slots, a.margin, a.reach)
+        obstacle_mpc = ObstacleMPC(mpc, footprints, sensing, a.slots, a.margin, a.reach, params.body_radius)
         mpc = obstacle_mpc
     elif a.mode == "replan":
         if world is None or (world.goal is None and cfg.reference.goal is None):
@@ -574,7 +580,8 @@ def _avoidance(
         goal = cfg.reference.goal if cfg.reference.goal is not None else world.goal
         from twin.types import Pose2D
 
-        replan = ReplanHook(Replanner(world, goal=Pose2D.of(goal), margin=a.margin), paused, sensing)
+        replanner = Replanner(world, goal=Pose2D.of(goal), margin=a.margin, radius=params.body_radius)
+        replan = ReplanHook(replanner, paused, sensing)
     extra = math.ceil(a.max_pause / cfg.controller.ts)
     layers = AvoidanceLayers(a.mode, paused, stop, obstacle_mpc, replan, n_steps, extra, settle)
     return stop, paused, mpc, layers
