@@ -143,6 +143,24 @@ def test_mirror_cli_errors(tmp_path, capsys):
     assert "connection" in err and "Traceback" not in err
 
 
+def test_the_mirrors_twin_ends_when_the_run_ends_without_a_finish(tmp_path):
+    # a link fault ends the run before the twin's last row: told to stop, the twin's process exits on its
+    # own (exit code 0, its rows written), instead of waiting for a finish until it is killed 5 s later
+    from twin.experiments.config import ExperimentConfig
+    from twin.experiments.mirror import TwinReplay
+    from twin.runlog import RunLog
+
+    replay = TwinReplay(ExperimentConfig(), out=tmp_path)
+    replay.wait_ready()
+    replay.reset((0.0, 0.0, 0.0))
+    replay.command(0.0, np.array([0.2, 0.0, 0.0]))
+    replay.advance_to(0.5)
+    replay.close()
+    assert replay._proc.exitcode == 0
+    log = RunLog.load(tmp_path / "twin")
+    assert len(log) >= 49 and log["x_true"][-1] > 0.05  # 0.5 s at 0.2 m/s, the motor ramp's lag aside
+
+
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
 def test_ctrl_c_or_sigterm_on_twin_mirror_stops_the_robot_and_keeps_the_data(tmp_path, signame):
     import signal

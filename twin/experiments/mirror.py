@@ -230,8 +230,9 @@ REPLAY_FINISH_TIMEOUT = 600.0
 
 def _replay_main(cfg: Any, perturbation: Any, out: Path | None, inbox: Any, outbox: Any, shared: Any,
                  step_hook: Callable[[], None] | None) -> None:  # fmt: skip
-    """The twin's process: replay ("reset", pose), ("cmd", t, twist), ("to", t), ("finish", t) messages;
-    publish (twin time, odometry x, y, theta) in ``shared`` after every step."""
+    """The twin's process: replay ("reset", pose), ("cmd", t, twist), ("to", t), ("finish", t) messages
+    (("stop",): end with what is written); publish (twin time, odometry x, y, theta) in ``shared`` after
+    every step."""
     try:
         twin = make_twin(cfg, perturbation)
         writer = RunWriter(Path(out) / "twin", list(TWIN_COLUMNS)) if out is not None else None
@@ -282,6 +283,10 @@ def _replay_main(cfg: Any, perturbation: Any, out: Path | None, inbox: Any, outb
             if writer is not None:
                 writer.close()
             outbox.put(("done", rows))
+            return
+        elif kind == "stop":  # the run ended without a finish (the robot's link failed): keep what is written
+            if writer is not None:
+                writer.close()
             return
 
 
@@ -405,6 +410,12 @@ class TwinReplay:
         return self.rows
 
     def close(self) -> None:
+        """End the twin's process: told to stop (a no-op after `finish`), given 5 s, then killed."""
+        if self._proc.is_alive():
+            try:
+                self._inbox.put(("stop",))
+            except (OSError, ValueError):  # the queue is already closed
+                pass
         self._proc.join(timeout=5.0)
         if self._proc.is_alive():
             self._proc.kill()
