@@ -182,6 +182,24 @@ def test_two_runs_side_by_side_on_one_timeline(run, tmp_path):
     assert timelines == {(TIMELINE,)}
 
 
+def test_each_run_is_drawn_with_its_own_robot(run, tmp_path):
+    # one geometry per run by name (a team of robots with their own profiles): a robot with three IR
+    # sensors has three IR plots, the nominal nine; a name the mapping lacks is drawn nominal
+    from dataclasses import replace
+
+    from twin.params import ROBOTINO4
+
+    d, _, _ = run
+    log = RunLog.load(d)
+    three = replace(ROBOTINO4, distance_sensor_angles_deg=ROBOTINO4.distance_sensor_angles_deg[:3])
+    path = record_runs(
+        tmp_path / "two.rrd", {"a": log, "b": log, "c": log}, params={"a": ROBOTINO4, "b": three}
+    )
+    info = read_recording(path)
+    for name, n in (("a", 9), ("b", 3), ("c", 9)):
+        assert sum(e.startswith(f"/plots/{name}/ir/ir") for e in info.entities) == n, name
+
+
 def test_bad_inputs_are_named(tmp_path):
     log = RunLog({"t": np.array([0.0, np.nan]), "x_odom": np.zeros(2)})
     with pytest.raises(ConfigError, match=r"'t'.*row 1"):

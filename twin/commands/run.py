@@ -270,7 +270,8 @@ def _record(run_dir: Path, result: Any, spawn: bool) -> tuple[list[str], str | N
     from twin.runlog import RunLog
 
     log = result.log if result is not None else RunLog.load(run_dir)
-    files = write_run_outputs(run_dir, log, spawn=spawn)
+    params = result.config.robot.params() if result is not None else None  # the run's robot, drawn
+    files = write_run_outputs(run_dir, log, spawn=spawn, params=params)
     return sorted(files), None
 
 

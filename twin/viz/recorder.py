@@ -814,7 +814,7 @@ def record_runs(
     *,
     spawn: bool = False,
     align_start: bool = False,
-    params: RobotParams = ROBOTINO4,
+    params: RobotParams | Mapping[str, RobotParams] = ROBOTINO4,
     world: object | None = None,
     difference: tuple[str, str] | None = None,
     colors: Mapping[str, tuple[int, int, int, int]] | None = None,
@@ -826,7 +826,8 @@ def record_runs(
         logs: Runs by name; a single run under the name ``""`` is logged without the name level.
         spawn: Open the file in a rerun viewer afterwards (prints how to open it if there is no display).
         align_start: Shift each run's times so that it starts at 0 [s] (e.g. robot clock vs simulated time).
-        params: Robot geometry to draw.
+        params: Robot geometry to draw: one for every run, or one per run by its name in ``logs``
+            (nominal for a name it lacks).
         world: The `twin.worlds.World` to draw; None: the ``[world]`` of the run folder's
             ``config.toml`` beside ``rrd_path``, if any.
         difference: ``(real, twin)`` run names: also plot real − twin (`pose_difference`).
@@ -849,11 +850,13 @@ def record_runs(
             APP_ID, recording_id=f"{rrd_path.parent.name}/{rrd_path.stem}", send_properties=False
         )
         loggers = []
+        keys = list(logs)
         for i, name in enumerate(names):
-            log = logs[name if name in logs else ""]
+            log = logs[keys[i]]
+            own = params.get(keys[i], ROBOTINO4) if isinstance(params, Mapping) else params
             offset = float(log["t"][0]) if (align_start and len(log)) else 0.0
             base = None if colors is None else colors.get(name)
-            loggers.append(_RunLogger(rec, log, name, i, offset, params, base))
+            loggers.append(_RunLogger(rec, log, name, i, offset, own, base))
         groups: dict[str, list[str]] = {}
         try:
             rec.save(tmp, default_blueprint=None)

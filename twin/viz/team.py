@@ -180,7 +180,9 @@ def write_team_outputs(
     colors = team_colors(logs)
     out: dict[str, Path] = {}
     with defer_sigint():
-        out[RRD_NAME] = record_runs(d / RRD_NAME, dict(logs), world=world, colors=colors)
+        members = getattr(config, "members", ())  # each robot drawn with its own geometry (its profile)
+        params = {m.name: m.config.robot.params() for m in members}
+        out[RRD_NAME] = record_runs(d / RRD_NAME, dict(logs), world=world, colors=colors, params=params)
         try:
             for name, fig in team_figures(logs, config, summary, world).items():
                 out[name] = save(fig, d / name)
