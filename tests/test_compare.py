@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -134,6 +135,18 @@ def test_time_lag_undefined_without_motion():
     still = np.zeros((len(t), 3))
     lag, corr = time_lag(t, still, still)
     assert math.isnan(lag) and math.isnan(corr)
+
+
+def test_time_lag_of_a_single_move_is_a_number_not_a_nan():
+    # one step at the end: the overlaps one sample either side have no variation (no correlation there), so
+    # the peak at lag 0 has no parabola through its neighbours; it used to give NaN (-inf - -inf)
+    t = np.arange(10) * 0.1
+    a = np.zeros((10, 3))
+    a[-1, :2] = 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        lag, corr = time_lag(t, a, a.copy(), max_lag=0.1)
+    assert lag == 0.0 and corr == pytest.approx(1.0)
 
 
 def _write(dirpath, poses, t, prefix="odom"):

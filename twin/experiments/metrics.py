@@ -184,7 +184,8 @@ def time_lag(t: np.ndarray, a: np.ndarray, b: np.ndarray, max_lag: float = MAX_L
     if 0 < i < len(corr) - 1:
         c0, c1, c2 = corr[i - 1], corr[i], corr[i + 1]
         den = c0 - 2 * c1 + c2
-        if den < 0:
+        # a neighbour without a correlation (-inf: no variation in its overlap) gives no parabola, not a NaN
+        if math.isfinite(c0) and math.isfinite(c2) and den < 0:
             frac = 0.5 * (c0 - c2) / den
     return float((lags[i] + frac) * dt), float(corr[i])
 
