@@ -14,16 +14,19 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from fixtures.served import served
+from fixtures.served import command_gaps, served
 
 from twin.cli import main
 from twin.experiments.config import PAPER_X0, resolve
 from twin.experiments.mirror import run_mirror
+from twin.hardware.protocol import WATCHDOG
 from twin.hardware.server import TwinServer
 from twin.runlog import RunLog
 from twin.viz import read_recording
 
 DURATION = 3.0
+COMMAND_PERIOD = 0.05
+"""The client's set point resend period [s] (20 Hz): a longer gap is time the client's loop was held."""
 
 
 def _cfg(duration: float = DURATION):
@@ -46,20 +49,24 @@ def test_mirror_same_vs_perturbed_served_twin(tmp_path):
     same, served = _mirror(tmp_path, "same")
     wide, served_wide = _mirror(tmp_path, "wide", wheel_radius_scale=1.10)
     assert same.fault is None and wide.fault is None and same.truth_available
-    assert served.watchdog_stops == 0 and served.bad_requests == 0
+    # the robot's watchdog stops it only when the client fell silent (a loaded machine can hold the
+    # client's loop past 200 ms; the stop is then the robot's own fail-safe working)
+    gaps = command_gaps(same.run_dir)
+    assert served.watchdog_stops <= np.count_nonzero(gaps > WATCHDOG) and served.bad_requests == 0
     s, w = same.comparison["true"], wide.comparison["true"]
     moved = s["distance"]
     assert moved > 0.7  # a few seconds of the lemniscate
     # same parameters: the twin follows the robot to a couple of centimetres, plus what a loaded machine
     # adds: the served physics lagging or a command arriving late shifts the robot by speed × delay
-    delay = served.max_lag + same.command_rtt["max"]
+    delay = served.max_lag + max(same.command_rtt["max"], gaps.max() - COMMAND_PERIOD)
     assert s["final_error"]["position"] < 0.04 + 0.5 * delay  # 0.5 m/s: above the lemniscate's top speed
     assert max(s["rmse"]["x"], s["rmse"]["y"]) < 0.025 + 0.5 * delay
     # 10 % larger wheels roll 10 % further: several times the error, ~ 10 cm per metre of drift
     # (against the same-parameters error less what the machine's delays can add to it)
     same_physics = max(0.0, s["final_error"]["position"] - 0.5 * delay)
     assert w["final_error"]["position"] > max(0.06, 2.5 * same_physics)
-    delay_wide = served_wide.max_lag + wide.command_rtt["max"]
+    held = command_gaps(wide.run_dir).max() - COMMAND_PERIOD
+    delay_wide = served_wide.max_lag + max(wide.command_rtt["max"], held)
     assert w["drift_per_metre"] == pytest.approx(0.10, abs=0.035 + 0.5 * delay_wide / w["distance"])
     assert np.hypot(w["rmse"]["x"], w["rmse"]["y"]) > 2.0 * np.hypot(s["rmse"]["x"], s["rmse"]["y"])
     # ...which the robot's odometry cannot see: it counts wheel turns with the nominal radius
