@@ -61,7 +61,11 @@ def test_batch_and_single_samples_agree(ref: Reference) -> None:
     np.testing.assert_allclose(ref.initial_pose, ref.sample(0.0)[0])
 
 
-@pytest.mark.parametrize("ref", [Lemniscate(), Circle(), Circle(clockwise=True), Line()], ids=str)
+@pytest.mark.parametrize(
+    "ref",
+    [Lemniscate(), Circle(), Circle(clockwise=True), Line()],
+    ids=["lemniscate", "circle", "circle_cw", "line"],  # the same names in every xdist worker
+)
 def test_path_heading_is_the_tangent(ref: Reference) -> None:
     t = np.linspace(0.0, ref.duration, 997)[1:-1]
     h = 1e-5
