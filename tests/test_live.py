@@ -491,6 +491,38 @@ def test_a_team_run_streams_every_robot_in_its_colour_and_changes_no_number(tmp_
     assert robot_rgba(0) != robot_rgba(1)
 
 
+def test_each_streamed_robot_is_drawn_with_its_own_geometry(tmp_path):
+    # a team's robots can differ in geometry (profiles): the stream draws each as the recording does,
+    # here one with three IR sensors beside a nominal one with nine (the stream used to draw every robot
+    # with the first one's)
+    from dataclasses import replace
+
+    from twin.params import ROBOTINO4
+    from twin.runlog import RUN_COLUMNS, RunLog
+    from twin.viz import record_runs
+    from twin.viz.live import Endpoint, LiveSetup, LiveStream, _Source
+
+    three = replace(ROBOTINO4, distance_sensor_angles_deg=ROBOTINO4.distance_sensor_angles_deg[:3])
+    rows = np.zeros((5, len(RUN_COLUMNS)))
+    rows[:, 0] = np.arange(5) * 0.05
+    sink = Sink(tmp_path / "sink.rrd")
+    try:
+        setup = LiveSetup([_Source("a", list(RUN_COLUMNS)), _Source("b", list(RUN_COLUMNS), params=three)],
+                          ROBOTINO4, None, [(0.0, 0.0), (1.0, 1.0)])  # fmt: skip
+        stream = LiveStream(Endpoint(sink.url), setup)
+        for name in ("a", "b"):
+            stream.send(name, rows, np.full(5, time.monotonic()), [], [])
+        assert stream.close().rows_dropped == 0
+    finally:
+        sink.close()
+    log = RunLog({c: rows[:, i].copy() for i, c in enumerate(RUN_COLUMNS)})
+    recorded = _read(record_runs(tmp_path / "rec.rrd", {"a": log, "b": log}, params={"b": three}))
+    streamed = _read(sink.path)
+    for name, n in (("a", 9), ("b", 3)):
+        for info in (streamed, recorded):
+            assert sum(e.startswith(f"/plots/{name}/ir/ir") for e in info.entities) == n, name
+
+
 def test_a_team_run_whose_sink_dies_runs_on_unchanged(tmp_path, team_plain):
     from twin.experiments.team import run_team
     from twin.viz.live import LiveRun

@@ -191,6 +191,8 @@ class _Source:
     """A ``timeseries.csv`` the sink follows for this run instead of rows sent (the mirror's twin)."""
     color: tuple[int, int, int, int] | None = None
     """RGBA of the run's one colour (a team's robots, `twin.viz.team.robot_rgba`); None: a tint per run."""
+    params: Any = None
+    """The run's robot (`twin.params.RobotParams`: its geometry as drawn); None: `LiveSetup.params`."""
 
 
 @dataclass
@@ -529,8 +531,10 @@ def team_setup(team: Any) -> LiveSetup:
 
     colors = team_colors(team.names)
     setups = [experiment_setup(e, n) for n, e in zip(team.names, team.experiments, strict=True)]
+    # each robot drawn with its own geometry (a profile's), as the team's recording draws it
+    sources = [replace(s.sources[0], color=colors[s.sources[0].name], params=s.params) for s in setups]
     return LiveSetup(
-        [replace(s.sources[0], color=colors[n]) for n, s in zip(team.names, setups, strict=True)],
+        sources,
         setups[0].params,
         setups[0].world,
         [p for s in setups for p in s.floor_xy],
@@ -706,6 +710,7 @@ class _Sink:
         self.index = {s.name: i for i, s in enumerate(setup.sources)}
         self.columns = {s.name: s.columns for s in setup.sources}
         self.colors = {s.name: s.color for s in setup.sources}
+        self.params = {s.name: setup.params if s.params is None else s.params for s in setup.sources}
         self.paths: dict[str, np.ndarray] = {}
         self.recent: dict[str, np.ndarray] = {}
         """The last rows of each run (a mirror's difference needs both runs' recent rows)."""
@@ -740,7 +745,7 @@ class _Sink:
             log.plans = np.stack(plans)
         if faults:
             log.meta["faults"] = faults
-        lg = self.Logger(self.once, log, name, self.index[name], 0.0, self.setup.params, self.colors[name])
+        lg = self.Logger(self.once, log, name, self.index[name], 0.0, self.params[name], self.colors[name])
         if self.world is not None:
             R._log_world_map(self.once, self.world, lg.t)
         lg.log_world()
@@ -790,7 +795,7 @@ class _Sink:
     def send_paths(self) -> None:
         for name, data in self.paths.items():
             lg = self.R._RunLogger(self.rec, self._as_log(name, data), name, self.index[name], 0.0,
-                                   self.setup.params, self.colors[name])  # fmt: skip
+                                   self.params[name], self.colors[name])  # fmt: skip
             lg.log_paths()
 
     def _difference(self) -> None:
