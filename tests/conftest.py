@@ -1,10 +1,13 @@
 """Test-session setup."""
 
+import importlib.util
 import os
 import signal
 from pathlib import Path
+from typing import Any
 
 import pytest
+from fixtures.scheduling import GROUP, RealTimeFirst, lower_priority_off_the_real_time_worker
 
 # MuJoCo picks its OpenGL backend when it is first imported: the camera tests render in this process,
 # headless through Mesa's EGL (as .ci/run sets it), so it must be chosen before any test imports mujoco
@@ -23,15 +26,21 @@ REAL_TIME = {
     "test_serve_faults.py", "test_serve_hardening.py", "test_serve_isolation.py", "test_serve_routes.py",
     "test_serve_shared.py",
 }  # fmt: skip
-"""Files whose tests drive a robot in real time (served twins, the REST client, mirror runs, live sinks)."""
+"""Files whose tests drive a robot in real time (served twins, the REST client, mirror runs, live sinks):
+with pytest-xdist they run one after another on one worker, at normal priority (`fixtures.scheduling`)."""
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    # With pytest-xdist (``-n 2 --dist loadgroup``, the default addopts) the real-time tests run one after
-    # another on one worker, never beside each other, while the other worker takes the CPU-bound rest: each
-    # shares the two cores with at most one CPU-bound test (the half speed real-time tests must pass at).
-    # Tests that start worker processes of their own (sweeps, campaigns on 2 workers or Dask) would take a
-    # real-time test below that; they queue on the same worker.
     for item in items:
-        if Path(str(item.fspath)).name in REAL_TIME or item.get_closest_marker("own_processes"):
-            item.add_marker(pytest.mark.xdist_group("real_time"))
+        if Path(str(item.fspath)).name in REAL_TIME:
+            item.add_marker(pytest.mark.xdist_group(GROUP))
+
+
+if importlib.util.find_spec("xdist") is not None:  # (a hook xdist does not define would be refused)
+
+    def pytest_configure(config: pytest.Config) -> None:
+        lower_priority_off_the_real_time_worker(config)
+
+    def pytest_xdist_make_scheduler(config: pytest.Config, log: Any) -> Any:
+        # ``--dist loadgroup`` (pyproject.toml's addopts): the real-time tests first, on one worker
+        return RealTimeFirst(config, log) if config.getvalue("dist") == "loadgroup" else None

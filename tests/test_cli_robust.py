@@ -256,7 +256,6 @@ def test_sigterm_ends_twin_run_with_its_files_written_and_marked_interrupted(tmp
     assert rows >= 100
 
 
-@pytest.mark.own_processes
 def test_sigterm_ends_twin_sweep_keeping_the_finished_runs(tmp_path):
     out = tmp_path / "sw"
     args = ["sweep", "--set", "run.duration=10", "--seeds", "0-39", "--workers", "2", "--no-figures"]
@@ -270,7 +269,6 @@ def test_sigterm_ends_twin_sweep_keeping_the_finished_runs(tmp_path):
     assert json.loads((out / "aggregate.json").read_text())
 
 
-@pytest.mark.own_processes
 def test_sigterm_ends_twin_faults_scoring_and_writing_the_finished_runs(tmp_path):
     out = tmp_path / "f"
     args = ["faults", "--kinds", "locked", "--wheels", "1,2,3", "--onsets", "2", "--seeds", "0,1,2,3"]

@@ -434,7 +434,6 @@ def _same(rows):
     return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
 
 
-@pytest.mark.own_processes
 def test_campaign_rows_are_the_same_here_on_workers_on_dask_and_with_models_rebuilt():
     """The campaign runs on the sweep's engine (`twin.experiments.engine`): in this process, on 2 worker
     processes and on a real `distributed.LocalCluster` of 2, with compiled models reused across a worker's
@@ -460,7 +459,6 @@ def test_campaign_rows_are_the_same_here_on_workers_on_dask_and_with_models_rebu
     assert len({r["mpc_e2"][-1] for r in here}) == 3
 
 
-@pytest.mark.own_processes
 def test_a_failing_case_is_recorded_and_the_campaign_goes_on():
     from twin.experiments.campaign import results, run_matrix
 

@@ -170,7 +170,6 @@ def _rows(res):
     return [deterministic(r) for r in res.rows]
 
 
-@pytest.mark.own_processes
 def test_same_rows_on_one_worker_n_workers_and_a_local_dask_cluster(tmp_path):
     s = _sweep()
     one = run_sweep(s, tmp_path / "one", workers=1, figures=False)
@@ -193,7 +192,6 @@ def test_same_rows_on_one_worker_n_workers_and_a_local_dask_cluster(tmp_path):
     assert (again.ran, again.skipped) == (0, 12) and _rows(again) == _rows(one)
 
 
-@pytest.mark.own_processes
 def test_a_killed_worker_s_run_is_retried_and_every_run_is_there_once(tmp_path):
     s = _sweep(duration=8.0, seeds="0-2")
     killed: list[int] = []
@@ -223,7 +221,6 @@ def test_a_killed_worker_s_run_is_retried_and_every_run_is_there_once(tmp_path):
     assert len(read_table(tmp_path / "k" / "results.parquet")) == 12
 
 
-@pytest.mark.own_processes
 def test_a_killed_dask_worker_s_runs_are_rerun_by_the_cluster(tmp_path):
     s = _sweep(duration=6.0, seeds="0-2")
     killed: list[int] = []
@@ -290,7 +287,6 @@ def test_a_rerun_after_ctrl_c_finishes_only_the_missing_runs(tmp_path):
 
 
 # --------------------------------------------------------------------------- the physics
-@pytest.mark.own_processes
 def test_tracking_error_rises_as_friction_falls_on_the_physical_twin(tmp_path):
     """On the MuJoCo twin (noise off, 12 s of the lemniscate), lower roller-floor friction lets the wheels
     slip under the MPC's accelerations: each wheel carries about 65 N, so at μ = 0.05 it has about 3 N of
