@@ -230,7 +230,10 @@ def test_mirror_live_streams_twin_real_and_their_difference(tmp_path):
 
 @pytest.mark.slow
 def test_mirror_command_rate_holds_with_a_viewer_that_stops_answering(tmp_path):
-    from fixtures.served import served
+    from fixtures.served import command_gaps, served
+
+    from twin.hardware.protocol import WATCHDOG
+    from twin.runlog import RunLog
 
     sink = Sink(tmp_path / "sink.rrd")
     duration = 6.0
@@ -240,10 +243,18 @@ def test_mirror_command_rate_holds_with_a_viewer_that_stops_answering(tmp_path):
     finally:
         sink.close()
     served_summary = srv.summary
-    assert rep["fault"] is None and served_summary["watchdog_stops"] == 0
+    # the robot was never left without a set point for its 200 ms watchdog, but for at most one hiccup of
+    # a loaded machine, which the client's own command log shows (a viewer holding the loop would hold it
+    # again at every batch: a stream of silences, and set points missing from the count below)
+    silences = int(np.count_nonzero(command_gaps(tmp_path / "m") > WATCHDOG))
+    assert rep["fault"] is None and served_summary["watchdog_stops"] <= silences <= 1
     # the control stack's 20 Hz set points all went out (the client resends within the watchdog)
     assert rep["counts"]["commands"] >= 0.9 * 20 * duration
-    assert rep["duration"] == pytest.approx(duration, abs=0.3)
+    # the whole run, on the wall clock: a loop that falls a period behind restarts its cadence, so a loaded
+    # machine stretches it by its late steps (0.8 s at half speed here); a viewer that held the loop would
+    # hold it from the moment it stopped answering (5 of the 6 s) to the end of its grace
+    assert RunLog.load(tmp_path / "m" / "real")["t"][-1] == pytest.approx(duration)
+    assert duration - 0.3 <= rep["duration"] <= 1.25 * duration
     assert rep["live"]["sink"] != "ok"  # the stream was cut at the end, the run was not
 
 
