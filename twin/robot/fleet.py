@@ -29,7 +29,16 @@ import numpy as np
 from twin._validate import positive
 from twin.errors import ConfigError
 from twin.params import ROBOTINO4, RobotParams
-from twin.robot.sim import _STALE, ROBOT_XML, SCENE_XML, Twin, _add_floor_pairs, _apply_params, load_spec
+from twin.robot.sim import (
+    _STALE,
+    ROBOT_XML,
+    SCENE_XML,
+    Twin,
+    _add_floor_pairs,
+    _apply_params,
+    load_spec,
+    parsed_scene,
+)
 
 if TYPE_CHECKING:
     from twin.worlds import World
@@ -95,7 +104,7 @@ def load_fleet_spec(
         floor = spec.geom("floor")
         floor.friction = np.array([positive("floor_friction", floor_friction), *floor.friction[1:]])
     for m in members:
-        child = mujoco.MjSpec.from_file(str(ROBOT_XML))
+        child = parsed_scene(ROBOT_XML)
         _apply_params(child, m.params)
         spec.attach(child, prefix=f"{m.name}/", frame=spec.worldbody.add_frame())
     if world is not None:

@@ -360,6 +360,37 @@ def _add_floor_pairs(spec: mujoco.MjSpec, p: RobotParams, prefix: str = "") -> N
     floor.conaffinity = _FLOOR_BIT
 
 
+_SCENES_KEPT = 4
+_scenes: dict[tuple, mujoco.MjSpec] = {}
+
+
+def parsed_scene(path: str | Path) -> mujoco.MjSpec:
+    """The MJCF file ``path`` parsed, without the placeholder rollers `_apply_params` replaces. For the
+    package's own scene files, a copy of the spec parsed earlier (files unchanged): parsing and deleting
+    the 72 rollers one by one took 50 ms of a 95-ms model build, and a copy compiles to the same model
+    byte for byte. Another scene may include files of its own, so it is parsed each time."""
+    path = Path(path)
+    key = None
+    try:  # what the parse reads (the package's scenes include only robotino4.xml); a change is a new parse
+        if path.resolve().parent == ASSETS.resolve():
+            key = tuple((str(f.resolve()), f.stat().st_mtime_ns) for f in (path, ROBOT_XML))
+    except OSError:
+        pass
+    spec = _scenes.get(key) if key is not None else None
+    if spec is not None:
+        return spec.copy()
+    spec = mujoco.MjSpec.from_file(str(path))
+    for hub in filter(None, map(spec.body, WHEELS)):
+        for child in [c for c in hub.bodies if "_roller_" in c.name]:
+            spec.delete(child)
+    if key is None:
+        return spec
+    if len(_scenes) >= _SCENES_KEPT:  # only after the package's files changed on disk
+        _scenes.clear()
+    _scenes[key] = spec
+    return spec.copy()
+
+
 def load_spec(
     scene: str | Path = SCENE_XML,
     params: RobotParams = ROBOTINO4,
@@ -383,7 +414,7 @@ def load_spec(
     path = Path(scene)
     if not path.is_file():
         raise ConfigError(f"scene file {str(path)!r} does not exist")
-    spec = mujoco.MjSpec.from_file(str(path))
+    spec = parsed_scene(path)
     pert = perturbation or Perturbation()
     params = pert.apply(params)
     _apply_params(spec, params)
@@ -423,7 +454,7 @@ _reuse = False
 @contextmanager
 def reusing_models() -> Iterator[None]:
     """Inside, a `Twin` built with the same arguments as an earlier one (scene files unchanged) gets a copy
-    of that one's compiled model instead of building and compiling the spec again (about 0.1 s of a run;
+    of that one's compiled model instead of building and compiling the spec again (about 25 ms of a run;
     a copy is the same model, so the same physics bit for bit: `tests/test_sweep.py`). The sweep's runs use
     it; a twin mutates only its own copy."""
     global _reuse
