@@ -32,7 +32,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from twin import kinematics
 from twin.calibration.logs import DriveLog
@@ -630,6 +629,8 @@ def _outer_iterations(f: _Fit, p0: np.ndarray, traces: list[Trace], max_outer: i
 
         def model(q: np.ndarray, pk=pk, shift=shift, j_phys=j_phys, traces=traces) -> np.ndarray:
             return f.kin_res(q, traces) + shift + j_phys @ (q - pk)
+
+        from scipy.optimize import least_squares  # here: its 0.4-0.7 s import waits for valid input
 
         res = least_squares(model, p, bounds=(lo, hi), x_scale=width, method="trf", xtol=1e-10, ftol=1e-12)
         step = np.max(np.abs(res.x - p) / width)

@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from twin import kinematics
 from twin._validate import choice, in_range, positive
@@ -102,6 +101,8 @@ def fit_first_order(t: np.ndarray, y: np.ndarray, step: float, t0: float = 0.0) 
 
     def residual(p: np.ndarray) -> np.ndarray:
         return first_order_step(tt, 1.0, p[0], p[1], t0) - yy
+
+    from scipy.optimize import least_squares  # here: its 0.4-0.7 s import waits for valid input
 
     sol = least_squares(residual, x0=[1.0, 0.05], bounds=([0.0, 1e-4], [10.0, 10.0]))
     k, tau = (float(v) for v in sol.x)

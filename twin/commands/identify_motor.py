@@ -15,7 +15,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from twin._validate import output_dir
+from twin._validate import missing_dirs, output_dir, remove_if_empty
 from twin.calibration.identification import (
     LOOPS,
     PAPER_K,
@@ -125,16 +125,22 @@ def run(args: argparse.Namespace) -> Summary:
         raise ConfigError(
             "the kinematic plant has no floor: leave robot.friction and robot.floor_friction unset"
         )
-    ident = identify_motor(
-        plant=plant,
-        params=robot.params(),
-        floor_friction=robot.floor,
-        loop=args.loop,
-        step_rpm=_float("rpm", args.rpm),
-        duration=_float("duration", args.duration),
-    )
+    step_rpm, duration = _float("rpm", args.rpm), _float("duration", args.duration)
     out = args.out or Path("runs") / f"identify-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    out = output_dir("--out", out, force=args.force)
+    new_dirs = missing_dirs(out)
+    out = output_dir("--out", out, force=args.force)  # before the identification: a bad --out at once
+    try:
+        ident = identify_motor(
+            plant=plant,
+            params=robot.params(),
+            floor_friction=robot.floor,
+            loop=args.loop,
+            step_rpm=step_rpm,
+            duration=duration,
+        )
+    except BaseException:
+        remove_if_empty(new_dirs)  # a step or duration out of range leaves no empty folder behind
+        raise
     data = write_outputs(ident, out)
     data["out"] = str(out)
     what = "wheel PID + motor" if ident.loop == "pid" else "motor alone"
