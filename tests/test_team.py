@@ -145,7 +145,9 @@ def test_a_follow_run_shorter_than_the_settle_has_no_figures_rather_than_a_crash
 
 def test_rendezvous_side_by_side_and_together(tmp_path, capsys):
     out = tmp_path / "r"
-    assert main(["run", "--scenario", "rendezvous", "--noise", "off", "--out", str(out), "--json"]) == 0
+    # no recording or figures: what is checked is the summary (tests/test_team_outputs.py checks a team's)
+    assert main(["run", "--scenario", "rendezvous", "--noise", "off", "--out", str(out), "--no-record",
+                 "--json"]) == 0  # fmt: skip
     s = json.loads(capsys.readouterr().out)
     r = s["rendezvous"]
     assert max(r["position_error"]) <= 0.02 and max(r["heading_error"]) <= np.radians(2.0), r
@@ -154,7 +156,8 @@ def test_rendezvous_side_by_side_and_together(tmp_path, capsys):
     assert [x["name"] for x in s["robots"]] == ["tray", "gripper"]
     # the run folder's config.toml reruns the same run
     again = tmp_path / "again"
-    assert main(["run", "--config", str(out / "config.toml"), "--out", str(again), "--json"]) == 0
+    rerun = ["run", "--config", str(out / "config.toml"), "--out", str(again), "--no-record", "--json"]
+    assert main(rerun) == 0
     s2 = json.loads(capsys.readouterr().out)
     assert s2["robots"] == s["robots"] and s2["rendezvous"] == s["rendezvous"]
 
@@ -191,6 +194,10 @@ def test_corridor_swap_with_cooperative_mpc(seed):
     # 5 of the head-on swap's 20 seeded variations, spread over them (the suite's time: ~10 s each); all 20
     # run in `python benchmarks/bench_robots.py --corridor 20` (20 of 20 without contact or deadlock)
     data, alone = corridor_data(seed)
+    # in each of these the slower robot arrives at 0.99 × its time alone, and both then stand at their ends
+    # 5 m apart: the run ends at 1.25 × that instead of corridor_data's 2 × (half the physics); an arrival
+    # held up beyond it shows as inf here and fails, as a deadlock did at 2 ×
+    data["run"]["duration"] = float(np.ceil(1.25 * alone))
     team = build_team(team_config(data)).run()
     s = team.summary()
     assert s["collisions"] == 0 and s["min_separation"] > 0.0, s  # no robot-robot nor wall contact
@@ -201,6 +208,7 @@ def test_corridor_head_on_without_cooperation_collides():
     # the same swap with each MPC blind to the other: the robots run into each other (what the rows prevent)
     data, _ = corridor_data(0)
     data["scenario"]["cooperative"] = False
+    data["run"]["duration"] = 20.0  # they meet and touch at 15.0 s (of corridor_data's 66 s)
     s = build_team(team_config(data)).run().summary()
     assert s["robot_collisions"] >= 1
 
