@@ -62,13 +62,16 @@ def test_energy_is_the_integral_of_the_modelled_power_on_a_constant_speed_drive(
     assert cruise.mean() > 0.0 and cruise.std() < 0.5 * cruise.mean()
 
 
-def test_raising_r_lowers_the_energy_per_lap():
+def test_raising_r_lowers_the_energy_per_lap(paper_noise_off):
     # one lap of the paper's lemniscate (45 s), injected error off; measured 47.2 J (R = 0, the paper),
     # 45.8 J (R = 0.5 I), 41.8 J (R = 2 I), while the MSE grows (2.6e-5 -> 9.5e-3 on x); not monotonic
-    # at small R (0.3 I: 47.1 J, benchmarks/bench_energy.py), hence these steps
+    # at small R (0.3 I: 47.1 J, benchmarks/bench_energy.py), hence these steps. R = 0 is the session's
+    # run of the paper's scenario (conftest.py)
+    asked, paper = paper_noise_off
     e = []
     for r in ((0.0, 0.0, 0.0), (0.5, 0.5, 0.5), (2.0, 2.0, 2.0)):
-        s = run_experiment(ExperimentConfig().with_overrides({"estimator.noise": 0.0, "controller.r": r}))
+        cfg = ExperimentConfig().with_overrides({"estimator.noise": 0.0, "controller.r": r})
+        s = paper if cfg == asked else run_experiment(cfg)
         e.append(s.summary["energy_j"])
     assert e[0] > e[1] > e[2] > 0.0
 

@@ -1,8 +1,9 @@
 """The closed loop (paper Fig. 3) on real MuJoCo and real OSQP: constraints, accuracy, injected error,
 fallback, determinism, Ctrl-C, the generic Robot face.
 
-One paper-scenario run on the physical twin (noise off) is shared by several tests (module fixture); it
-takes ~2-4 s of wall time for 45 s simulated.
+One paper-scenario run on the physical twin (noise off) is shared by several tests (a session fixture in
+conftest.py, which test_nmpc.py and test_energy.py share too); it takes ~2-4 s of wall time for 45 s
+simulated.
 """
 
 import json
@@ -36,10 +37,12 @@ THRESHOLD = {"x": 1.2e-4, "y": 1.2e-4, "theta": 2.4e-6}  # twice the paper's Tab
 
 
 @pytest.fixture(scope="module")
-def paper(tmp_path_factory):
-    """The paper's scenario on the physical twin, injected error off, written to a run folder."""
-    out = tmp_path_factory.mktemp("paper")
-    return run_experiment(cfg(**NOISE_OFF), out=out)
+def paper(paper_noise_off):
+    """The paper's scenario on the physical twin, injected error off, written to a run folder (conftest.py:
+    the session's one run of it)."""
+    asked, run = paper_noise_off
+    assert asked == cfg(**NOISE_OFF)
+    return run
 
 
 @pytest.fixture(scope="module")

@@ -123,22 +123,30 @@ def test_nmpc_refuses_a_lag_model():
         make_mpc("nmpc", MPCConfig(actuator_tau=0.05))
 
 
-def _mse(kind: str, period: float | None) -> dict:
+def _config(kind: str, period: float | None) -> ExperimentConfig:
     over = NOISE_OFF | {"controller.kind": kind}
     if period is not None:
         over["reference.params"] = {"period": period}
-    s = run_experiment(ExperimentConfig().with_overrides(over)).summary
+    return ExperimentConfig().with_overrides(over)
+
+
+def _mse(kind: str, period: float | None, run=None) -> dict:
+    s = (run or run_experiment(_config(kind, period))).summary
     assert s["fallback"]["solved"] == s["mpc_steps"]
     return s["mse"]
 
 
 @pytest.mark.slow
-def test_nmpc_tracks_at_least_as_well_as_the_lpv_on_the_paper_scenario_and_better_when_faster():
+def test_nmpc_tracks_at_least_as_well_as_the_lpv_on_the_paper_scenario_and_better_when_faster(
+    paper_noise_off,
+):
     # the physical twin (MuJoCo), injected error off; measured: paper lemniscate LPV (2.6373e-5,
     # 1.6733e-5, 1.0584e-6) vs NMPC (2.6372e-5, 1.6728e-5, 1.0538e-6); half period (22.5 s), where the
     # input limits bind and the heading turns fast: LPV (0.0221, 0.0204, 0.0159) vs NMPC (0.0207,
-    # 0.0183, 0.0116)
-    lpv, nmpc = _mse("lpv", None), _mse("nmpc", None)
+    # 0.0183, 0.0116). The paper lemniscate's LPV run is the session's (conftest.py)
+    asked, paper = paper_noise_off
+    assert asked == _config("lpv", None)
+    lpv, nmpc = _mse("lpv", None, paper), _mse("nmpc", None)
     for k in ("x", "y", "theta"):
         assert nmpc[k] <= lpv[k], k
     lpv, nmpc = _mse("lpv", 22.5), _mse("nmpc", 22.5)
