@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import math
+import threading
 from collections import OrderedDict
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -362,6 +363,7 @@ def _add_floor_pairs(spec: mujoco.MjSpec, p: RobotParams, prefix: str = "") -> N
 
 _SCENES_KEPT = 4
 _scenes: dict[tuple, mujoco.MjSpec] = {}
+_scenes_lock = threading.Lock()  # servers build twins on several threads; one copies a spec at a time
 
 
 def parsed_scene(path: str | Path) -> mujoco.MjSpec:
@@ -376,19 +378,23 @@ def parsed_scene(path: str | Path) -> mujoco.MjSpec:
             key = tuple((str(f.resolve()), f.stat().st_mtime_ns) for f in (path, ROBOT_XML))
     except OSError:
         pass
-    spec = _scenes.get(key) if key is not None else None
-    if spec is not None:
+    if key is None:
+        return _parse_without_rollers(path)
+    with _scenes_lock:
+        spec = _scenes.get(key)
+        if spec is None:
+            if len(_scenes) >= _SCENES_KEPT:  # only after the package's files changed on disk
+                _scenes.clear()
+            spec = _scenes[key] = _parse_without_rollers(path)
         return spec.copy()
+
+
+def _parse_without_rollers(path: Path) -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_file(str(path))
     for hub in filter(None, map(spec.body, WHEELS)):
         for child in [c for c in hub.bodies if "_roller_" in c.name]:
             spec.delete(child)
-    if key is None:
-        return spec
-    if len(_scenes) >= _SCENES_KEPT:  # only after the package's files changed on disk
-        _scenes.clear()
-    _scenes[key] = spec
-    return spec.copy()
+    return spec
 
 
 def load_spec(
