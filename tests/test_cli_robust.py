@@ -202,7 +202,8 @@ def test_a_sweep_resumes_in_its_own_folder_without_force(tmp_path):
 
 
 def test_calibrate_writes_over_its_own_profile_and_over_another_file_only_with_force(tmp_path):
-    log = _log_csv(tmp_path / "drive.csv", n=200, odometry_x=lambda x: 1.02 * x)
+    # a 3-s log (the calibration takes 2 s and up): what is checked is which files a fit may write over
+    log = _log_csv(tmp_path / "drive.csv", n=60, odometry_x=lambda x: 1.02 * x)
     prof, other = tmp_path / "robot.toml", tmp_path / "notes.txt"
     other.write_text("my notes\n")
     fit = ["calibrate", str(log), "--fit", "odometry_radius"]
