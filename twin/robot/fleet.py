@@ -179,6 +179,7 @@ class Fleet:
             for i, m in enumerate(self.members)
         )
         self.names = tuple(m.name for m in self.members)
+        self._pairs = np.triu_indices(len(self.twins), 1)  # (i, j) of every pair i < j, for separations
         self.n_substeps = self.twins[0].n_substeps
         self.control_period = self.twins[0].control_period
         self._driver = None
@@ -252,7 +253,7 @@ class Fleet:
     def separations(self) -> np.ndarray:
         """Centre distances [m] of every pair of robots (i < j), in ``itertools.combinations`` order."""
         p = np.array([t.pose().as_array()[:2] for t in self.twins])
-        i, j = np.triu_indices(len(p), 1)
+        i, j = self._pairs
         return np.hypot(*(p[i] - p[j]).T)
 
     def robot_contacts(self) -> int:

@@ -845,6 +845,8 @@ class Twin(WheelState):
             self._world_geoms = np.array([m.geom(g).id for g in self.world_names.geoms], dtype=int)
             if (world.moving or world.robots) and fleet is None:  # a fleet moves them for all its robots
                 self._driver = WorldDriver(m, world, self.world_names)
+        self._world_geom = np.zeros(m.ngeom, dtype=bool)  # by geom id: what np.isin gave, per step
+        self._world_geom[self._world_geoms] = True
 
     def _bind_body(self, m: mujoco.MjModel, fleet: object | None) -> None:
         """The robot's root body and geoms, its share of a fleet's state, and the sensor shortcuts an
@@ -1218,7 +1220,7 @@ class Twin(WheelState):
             return []
         g = self.data.contact.geom[: self.data.ncon]
         mine = self._robot_geom[g]
-        theirs = np.isin(g, self._world_geoms)
+        theirs = self._world_geom[g]
         hit = (mine[:, 0] & theirs[:, 1]) | (mine[:, 1] & theirs[:, 0])
         if not hit.any():
             return []
