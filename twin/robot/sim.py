@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import math
+import threading
 from collections import OrderedDict
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -360,6 +361,42 @@ def _add_floor_pairs(spec: mujoco.MjSpec, p: RobotParams, prefix: str = "") -> N
     floor.conaffinity = _FLOOR_BIT
 
 
+_SCENES_KEPT = 4
+_scenes: dict[tuple, mujoco.MjSpec] = {}
+_scenes_lock = threading.Lock()  # servers build twins on several threads; one copies a spec at a time
+
+
+def parsed_scene(path: str | Path) -> mujoco.MjSpec:
+    """The MJCF file ``path`` parsed, without the placeholder rollers `_apply_params` replaces. For the
+    package's own scene files, a copy of the spec parsed earlier (files unchanged): parsing and deleting
+    the 72 rollers one by one took 50 ms of a 95-ms model build, and a copy compiles to the same model
+    byte for byte. Another scene may include files of its own, so it is parsed each time."""
+    path = Path(path)
+    key = None
+    try:  # what the parse reads (the package's scenes include only robotino4.xml); a change is a new parse
+        if path.resolve().parent == ASSETS.resolve():
+            key = tuple((str(f.resolve()), f.stat().st_mtime_ns) for f in (path, ROBOT_XML))
+    except OSError:
+        pass
+    if key is None:
+        return _parse_without_rollers(path)
+    with _scenes_lock:
+        spec = _scenes.get(key)
+        if spec is None:
+            if len(_scenes) >= _SCENES_KEPT:  # only after the package's files changed on disk
+                _scenes.clear()
+            spec = _scenes[key] = _parse_without_rollers(path)
+        return spec.copy()
+
+
+def _parse_without_rollers(path: Path) -> mujoco.MjSpec:
+    spec = mujoco.MjSpec.from_file(str(path))
+    for hub in filter(None, map(spec.body, WHEELS)):
+        for child in [c for c in hub.bodies if "_roller_" in c.name]:
+            spec.delete(child)
+    return spec
+
+
 def load_spec(
     scene: str | Path = SCENE_XML,
     params: RobotParams = ROBOTINO4,
@@ -383,7 +420,7 @@ def load_spec(
     path = Path(scene)
     if not path.is_file():
         raise ConfigError(f"scene file {str(path)!r} does not exist")
-    spec = mujoco.MjSpec.from_file(str(path))
+    spec = parsed_scene(path)
     pert = perturbation or Perturbation()
     params = pert.apply(params)
     _apply_params(spec, params)
@@ -423,7 +460,7 @@ _reuse = False
 @contextmanager
 def reusing_models() -> Iterator[None]:
     """Inside, a `Twin` built with the same arguments as an earlier one (scene files unchanged) gets a copy
-    of that one's compiled model instead of building and compiling the spec again (about 0.1 s of a run;
+    of that one's compiled model instead of building and compiling the spec again (about 25 ms of a run;
     a copy is the same model, so the same physics bit for bit: `tests/test_sweep.py`). The sweep's runs use
     it; a twin mutates only its own copy."""
     global _reuse
@@ -808,6 +845,8 @@ class Twin(WheelState):
             self._world_geoms = np.array([m.geom(g).id for g in self.world_names.geoms], dtype=int)
             if (world.moving or world.robots) and fleet is None:  # a fleet moves them for all its robots
                 self._driver = WorldDriver(m, world, self.world_names)
+        self._world_geom = np.zeros(m.ngeom, dtype=bool)  # by geom id: what np.isin gave, per step
+        self._world_geom[self._world_geoms] = True
 
     def _bind_body(self, m: mujoco.MjModel, fleet: object | None) -> None:
         """The robot's root body and geoms, its share of a fleet's state, and the sensor shortcuts an
@@ -1181,7 +1220,7 @@ class Twin(WheelState):
             return []
         g = self.data.contact.geom[: self.data.ncon]
         mine = self._robot_geom[g]
-        theirs = np.isin(g, self._world_geoms)
+        theirs = self._world_geom[g]
         hit = (mine[:, 0] & theirs[:, 1]) | (mine[:, 1] & theirs[:, 0])
         if not hit.any():
             return []
