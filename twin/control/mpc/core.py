@@ -102,6 +102,9 @@ class _Solver:
         needed = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
         self._ext = None if public or not all(hasattr(ext, a) for a in needed) else ext
         self._ax_idx = np.ascontiguousarray(ax_idx, dtype=getattr(self.osqp, "_itype", np.int32))
+        if self._ext is not None:  # the same objects on every access (pybind11 keeps them), read in place
+            self._info = self._ext.info
+            self._solution = self._ext.solution
 
     @property
     def direct(self) -> bool:
@@ -141,9 +144,9 @@ class _Solver:
         if ax is not None:
             ext.update_data_mat(None, None, ax, self._ax_idx)
         ext.solve()
-        info = ext.info
+        info = self._info
         # solution.x is a fresh array on every access (a copy of OSQP's), so it is ours to keep
-        return ext.solution.x, info.status_val, info.iter, info.obj_val, info.update_time + info.solve_time
+        return self._solution.x, info.status_val, info.iter, info.obj_val, info.update_time + info.solve_time
 
     def status(self) -> str:
         """The status text of the last :meth:`solve`."""
@@ -233,7 +236,7 @@ class _MPC:
         # some entry is (NaN and ±inf propagate), and numpy's reductions cost more than these at this size.
         e0, e1, th0 = x0.tolist()
         p0, p1, p2 = u_prev.tolist()
-        if not math.isfinite(e0 + e1 + th0 + p0 + p1 + p2 + x_ref.reshape(-1).dot(self._ones_ref)):
+        if not math.isfinite(e0 + e1 + th0 + p0 + p1 + p2 + x_ref.ravel().dot(self._ones_ref)):
             u_prev = finite_vector("u_prev", u_prev, NU)  # a bad command is the caller's error
             return self._fallback(self._last_x0, u_prev, "non-finite estimate or reference", 0, t0)
         self._last_x0 = x0
@@ -271,7 +274,7 @@ class _MPC:
         self._plan_age = 0
         self._last_u_plan = u_plan
         # OSQP's objective lacks the constant Σ x_refᵀ Q x_ref = -½ qᵀ x_ref (q = -2 Q x_ref on the states)
-        cost = obj - 0.5 * float(self._q_states.dot(ref.reshape(-1)))
+        cost = obj - 0.5 * float(self._q_states.dot(ref.ravel()))
         return MPCResult(
             u_plan[0].copy(),
             u_plan.copy(),

@@ -19,12 +19,14 @@ class LPVMPC(_MPC):
         self._dtheta = np.empty(hp)
         self._fast = None
         if self.problem.dynamics.lag == 0.0:
-            # Views of every vector a step writes, taken once: the step then costs a dozen ufunc calls
-            # (the Python around OSQP is the solve time at short horizons).
+            # Views of every vector a step writes, taken once, and constant arrays in place of Python
+            # scalars (a ufunc converts a Python float on every call): the step then costs a score of ufunc
+            # calls (the Python around OSQP is the solve time at short horizons).
             p = self.problem
             ts = self.config.ts
             cost, dyn, rates = p.cost, p.dynamics.block, p.rates.block
-            v = dyn.values.reshape(5, hp)  # entry kind by kind (Dynamics.b_values): -cos, -cos, sin, -sin
+            trig = np.empty((4, hp))  # cos θ_i, cos θ_i, sin θ_i, sin θ_i
+            w = np.empty(hp + 1)  # Ts ω of the previous plan, its last step repeated
             self._fast = (
                 cost.q[cost.var.states],
                 cost._weights,
@@ -32,11 +34,25 @@ class LPVMPC(_MPC):
                 dyn.hi[0:3],
                 rates.lo[0:3],
                 rates.hi[0:3],
-                v[0:4].reshape(2, 2, hp),  # the changing kinds: (cos, sin) × (two entries each)
-                np.empty((2, 1, hp)),  # cos θ_i, sin θ_i
-                np.array([[-ts], [-ts], [ts], [-ts]]).reshape(2, 2, 1),
+                self._du_min,
+                self._du_max,
+                # entry kind by kind (Dynamics.b_values): -cos, -cos, sin, -sin: the changing kinds
+                dyn.values.reshape(5, hp)[0:4],
+                trig,
+                trig[0],
+                trig[1],
+                trig[2],
+                trig[3],
+                np.repeat(np.array([[-ts], [-ts], [ts], [-ts]]), hp, axis=1),
+                np.empty(hp),  # θ_i
                 np.empty(hp),
-                np.empty(hp),
+                np.empty(()),  # θ0
+                np.full(hp, ts),
+                np.full(hp, 0.5),
+                w,
+                w[:hp],
+                w[1:],
+                hp,
                 dyn,
             )
 
@@ -44,37 +60,39 @@ class LPVMPC(_MPC):
         f = self._fast
         if f is None:
             return super()._load(x0, ref, u_prev)
-        q_states, weights, d_lo, d_hi, r_lo, r_hi, kinds, trig, scale, theta, tmp, dyn = f
-        np.multiply(weights, ref.reshape(-1), out=q_states)
+        (q_states, weights, d_lo, d_hi, r_lo, r_hi, du_min, du_max, kinds, trig, cos0, cos1, sin0, sin1,
+         scale, theta, tmp, th0, ts, half, w, w_head, dth, hp, dyn) = f  # fmt: skip
+        np.multiply(weights, ref.ravel(), out=q_states)
         d_lo[:] = x0
         d_hi[:] = x0
-        np.add(self._du_min, u_prev, out=r_lo)
-        np.add(self._du_max, u_prev, out=r_hi)
-        th0 = float(x0[2])
+        np.add(du_min, u_prev, out=r_lo)
+        np.add(du_max, u_prev, out=r_hi)
+        th0[()] = x0[2]
         plan = self._last_u_plan
-        ts = self.config.ts
         if plan is None:
             if self._midpoint:
                 np.add(ref[:-1, 2], ref[1:, 2], out=theta[1:])
                 theta[1:] *= 0.5
-                theta[0] = 0.5 * (th0 + ref[0, 2])
+                theta[0] = 0.5 * (float(th0) + ref[0, 2])
             else:
                 theta[0] = th0
                 theta[1:] = ref[:-1, 2]
         else:
-            # The previous plan's ω shifted by one step, rolled from the current θ (θ is exactly linear).
-            dth = self._dtheta
-            np.multiply(plan[1:, 2], ts, out=dth[:-1])
-            dth[-1] = ts * plan[-1, 2]
+            # The previous plan's ω shifted by one step, rolled from the current θ (θ is exactly linear):
+            # dth = Ts ω(1..Hp-1|k-1), Ts ω(Hp-1|k-1)
+            np.multiply(plan[:, 2], ts, out=w_head)
+            w[hp] = w[hp - 1]
             np.add.accumulate(dth, out=theta)  # θ at each step's end, less θ0 (np.cumsum's ufunc)
             if self._midpoint:
-                np.multiply(dth, 0.5, out=tmp)
-                theta -= tmp
+                np.multiply(dth, half, out=tmp)
+                np.subtract(theta, tmp, out=theta)
             else:
-                theta -= dth
-            theta += th0
-        np.cos(theta, out=trig[0, 0])
-        np.sin(theta, out=trig[1, 0])
+                np.subtract(theta, dth, out=theta)
+            np.add(theta, th0, out=theta)
+        np.cos(theta, out=cos0)
+        np.sin(theta, out=sin0)
+        cos1[:] = cos0
+        sin1[:] = sin0
         # -Ts cos θ twice, Ts sin θ and -Ts sin θ (= -(Ts sin θ) exactly): Dynamics.set_schedule's numbers
         np.multiply(trig, scale, out=kinds)
         dyn.touch()
