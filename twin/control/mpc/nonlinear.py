@@ -88,7 +88,9 @@ class NonlinearMPC(_MPC):
             hi = np.minimum(self._u_max, u_prev + steps * self._du_max)
             u_bar = np.minimum(np.maximum(reference_inputs(x0, ref, self.config.ts), lo), hi)
         else:
-            u_bar = np.vstack([plan[1:], plan[-1:]])
+            u_bar = np.empty_like(plan)
+            u_bar[:-1] = plan[1:]
+            u_bar[-1] = plan[-1]
         p.cost.set_reference(ref)
         p.rates.set_previous(u_prev)
         p.dynamics.linearise(x0, u_bar)

@@ -25,12 +25,18 @@ from twin.control.qp.base import NU, NX, ConstraintFamily, Entries, Variables
 _SMALL = 1e-4  # |a| below which sinc and its derivative use their Taylor series (error < 1e-17)
 
 
-def _sinc(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``sin a / a`` and its derivative ``d/da`` (both elementwise, exact through a = 0)."""
+def _sinc(a: np.ndarray, derivative: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """``sin a / a`` and its derivative ``d/da`` (both elementwise, exact through a = 0; the derivative
+    only when ``derivative``, else None)."""
     a = np.asarray(a, dtype=float)
     small = np.abs(a) < _SMALL
+    if not small.any():  # the usual case: the same numbers without the series and the selects
+        sn = np.sin(a)
+        return sn / a, ((a * np.cos(a) - sn) / (a * a) if derivative else None)
     safe = np.where(small, 1.0, a)
     s = np.where(small, 1.0 - a * a / 6.0, np.sin(safe) / safe)
+    if not derivative:
+        return s, None
     ds = np.where(small, -a / 3.0 + a**3 / 30.0, (safe * np.cos(safe) - np.sin(safe)) / (safe * safe))
     return s, ds
 
@@ -43,19 +49,22 @@ def arc_rollout(x0: np.ndarray, u_plan: np.ndarray, ts: float) -> np.ndarray:
     out = np.empty((n + 1, NX))
     out[0] = x0
     dth = ts * u[:, 2]
-    theta = np.empty(n + 1)
+    theta = out[:, 2]  # θ(0..N), written in place
     theta[0] = x0[2]
-    np.cumsum(dth, out=theta[1:])
+    np.add.accumulate(dth, out=theta[1:])  # np.cumsum's ufunc
     theta[1:] += x0[2]
-    s, _ = _sinc(0.5 * dth)
-    phi = theta[:-1] + 0.5 * dth
+    half = 0.5 * dth
+    s, _ = _sinc(half, derivative=False)
+    phi = theta[:-1] + half
     g = ts * s
     c, sn = np.cos(phi), np.sin(phi)
-    dx = g * (c * u[:, 0] - sn * u[:, 1])
-    dy = g * (sn * u[:, 0] + c * u[:, 1])
-    out[1:, 0] = x0[0] + np.cumsum(dx)
-    out[1:, 1] = x0[1] + np.cumsum(dy)
-    out[1:, 2] = theta[1:]
+    vx, vy = u[:, 0], u[:, 1]
+    d = np.empty((n, 2))
+    np.multiply(g, c * vx - sn * vy, out=d[:, 0])
+    np.multiply(g, sn * vx + c * vy, out=d[:, 1])
+    p = out[1:, :2]
+    np.add.accumulate(d, axis=0, out=p)  # each column's running sum, in order
+    p += x0[:2]
     return out
 
 
@@ -130,34 +139,41 @@ class LinearisedDynamics(ConstraintFamily):
         a = 0.5 * ts * w
         s, ds = _sinc(a)
         g = ts * s
+        ng = -g
         phi = th + a
         c, sn = np.cos(phi), np.sin(phi)
         m0 = c * vx - sn * vy  # R(φ) v
         m1 = sn * vx + c * vy
         dg = 0.5 * ts * ts * ds  # d(Ts sinc a)/dω
-        dw0 = dg * m0 - 0.5 * ts * g * m1  # ∂p⁺/∂ω
-        dw1 = dg * m1 + 0.5 * ts * g * m0
+        h = 0.5 * ts * g
+        dw0 = dg * m0 - h * m1  # ∂p⁺/∂ω
+        dw1 = dg * m1 + h * m0
+        gm1 = g * m1
+        ngm0 = ng * m0
         b = self.block
         hp = len(u_bar)
         v = b.values
         bv = v[: 6 * hp].reshape(hp, 6)
-        bv[:, 0] = -g * c
+        ngc = ng * c
+        bv[:, 0] = ngc
         bv[:, 1] = g * sn
-        bv[:, 2] = -dw0
-        bv[:, 3] = -g * sn
-        bv[:, 4] = -g * c
-        bv[:, 5] = -dw1
+        np.negative(dw0, out=bv[:, 2])
+        bv[:, 3] = ng * sn
+        bv[:, 4] = ngc
+        np.negative(dw1, out=bv[:, 5])
         av = v[6 * hp :].reshape(hp - 1, 2)
-        av[:, 0] = g[1:] * m1[1:]  # -∂x⁺/∂θ = g m1
-        av[:, 1] = -g[1:] * m0[1:]  # -∂y⁺/∂θ = -g m0
+        av[:, 0] = gm1[1:]  # -∂x⁺/∂θ = g m1
+        av[:, 1] = ngm0[1:]  # -∂y⁺/∂θ = -g m0
         b.touch()
-        rhs = np.zeros((hp, NX))
         # c_i = f(x̄_i, ū_i) - A_i x̄_i - B_i ū_i; with x̄_{i+1} = f(x̄_i, ū_i) only the θ and ω terms remain
-        rhs[:, 0] = g * m1 * th - dw0 * w
-        rhs[:, 1] = -g * m0 * th - dw1 * w
-        # step 0: x(0) = x0 is data, A_0 x0 joins the right-hand side
-        rhs[0] = x0 + np.array([-dw0[0] * w[0], -dw1[0] * w[0], 0.0])
-        flat = rhs.reshape(-1)
-        b.lo[:] = flat
-        b.hi[:] = flat
+        dw0w = dw0 * w
+        dw1w = dw1 * w
+        rhs = b.lo.reshape(hp, NX)
+        np.subtract(gm1 * th, dw0w, out=rhs[:, 0])
+        np.subtract(ngm0 * th, dw1w, out=rhs[:, 1])
+        rhs[:, 2] = 0.0
+        # step 0: x(0) = x0 is data, A_0 x0 joins the right-hand side (x0 + (-dw0 w, -dw1 w, 0))
+        e0, e1, e2 = np.asarray(x0, dtype=float).tolist()
+        rhs[0] = (e0 - float(dw0w[0]), e1 - float(dw1w[0]), e2 + 0.0)
+        b.hi[:] = b.lo
         return x_bar
