@@ -191,11 +191,13 @@ class _MPC:
         self._inputs = self.layout.inputs
         self._u_min_plan = np.tile(self._u_min, (hp, 1))  # same-shape operands: no broadcasting per step
         self._u_max_plan = np.tile(self._u_max, (hp, 1))
-        self._u_min_f, self._u_max_f = tuple(self._u_min.tolist()), tuple(self._u_max.tolist())
-        self._du_min_f, self._du_max_f = tuple(self._du_min.tolist()), tuple(self._du_max.tolist())
+        # the applied command's box as plain floats: u_min, u_max, Δu_min, Δu_max (3 each)
+        self._box_f = tuple(np.concatenate([self._u_min, self._u_max, self._du_min, self._du_max]).tolist())
         self._ones_ref = np.ones(NX * hp)
         self._q_states = self.problem.cost.q[self._states]  # view: -2 Q x_ref(i) after each load
         qp = self.problem.qp
+        self._qp = qp
+        self._qp_vectors = (qp.q, qp.lo, qp.hi)  # the live vectors (written in place, never replaced)
         self._solver = _Solver(qp.P, qp.a_matrix(), qp.lo, qp.hi, qp.reserved_index, config.osqp_settings())
         qp.take_a_update()  # the set-up A holds the current values
         self.reset()
@@ -242,9 +244,8 @@ class _MPC:
         self._last_x0 = x0
         ref = self._unwrap(th0, x_ref)
         omega = self._load(x0, ref, u_prev)
-        qp = self.problem.qp
         solver = self._solver
-        z, status_val, iters, obj, t_solver = solver.solve(qp.q, qp.lo, qp.hi, qp.take_a_update())
+        z, status_val, iters, obj, t_solver = solver.solve(*self._qp_vectors, self._qp.take_a_update())
         # OSQP's objective ½ zᵀPz + qᵀz is non-finite iff z is (q is dense and finite, so 0·NaN and 0·inf
         # reach the sum): the one number stands for the n of z
         if status_val != _SOLVED or not math.isfinite(obj):
@@ -260,13 +261,12 @@ class _MPC:
             u_plan[:, 2] = omega
         # the applied command into [u_min, u_max] ∩ [u_prev + Δu_min, u_prev + Δu_max], on floats (the same
         # IEEE operations as numpy's; three numbers)
-        (a0, a1, a2), (lo0, lo1, lo2), (hi0, hi1, hi2) = u_plan[0].tolist(), self._u_min_f, self._u_max_f
-        (d0, d1, d2), (h0, h1, h2) = self._du_min_f, self._du_max_f
-        u_plan[0] = (
-            min(max(a0, lo0, d0 + p0), hi0, h0 + p0),
-            min(max(a1, lo1, d1 + p1), hi1, h1 + p1),
-            min(max(a2, lo2, d2 + p2), hi2, h2 + p2),
-        )
+        u = u_plan[0]
+        a0, a1, a2 = u.tolist()
+        lo0, lo1, lo2, hi0, hi1, hi2, d0, d1, d2, h0, h1, h2 = self._box_f
+        u[0] = min(max(a0, lo0, d0 + p0), hi0, h0 + p0)
+        u[1] = min(max(a1, lo1, d1 + p1), hi1, h1 + p1)
+        u[2] = min(max(a2, lo2, d2 + p2), hi2, h2 + p2)
         predicted = np.empty((hp + 1, NX))
         predicted[0] = x0
         predicted[1:] = z[self._states].reshape(hp, NX)
@@ -276,7 +276,7 @@ class _MPC:
         # OSQP's objective lacks the constant Σ x_refᵀ Q x_ref = -½ qᵀ x_ref (q = -2 Q x_ref on the states)
         cost = obj - 0.5 * float(self._q_states.dot(ref.ravel()))
         return MPCResult(
-            u_plan[0].copy(),
+            u.copy(),
             u_plan.copy(),
             predicted,
             "solved",

@@ -30,7 +30,7 @@ def _sinc(a: np.ndarray, derivative: bool = True) -> tuple[np.ndarray, np.ndarra
     only when ``derivative``, else None)."""
     a = np.asarray(a, dtype=float)
     small = np.abs(a) < _SMALL
-    if not small.any():  # the usual case: the same numbers without the series and the selects
+    if not np.count_nonzero(small):  # the usual case: the same numbers without the series and the selects
         sn = np.sin(a)
         return sn / a, ((a * np.cos(a) - sn) / (a * a) if derivative else None)
     safe = np.where(small, 1.0, a)
