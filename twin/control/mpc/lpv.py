@@ -45,7 +45,7 @@ class LPVMPC(_MPC):
                 trig[3],
                 np.repeat(np.array([[-ts], [-ts], [ts], [-ts]]), hp, axis=1),
                 np.empty(hp),  # θ_i
-                np.empty(hp),
+                np.empty(hp),  # ½ Ts ω (scratch)
                 np.empty(()),  # θ0
                 np.full(hp, ts),
                 np.full(hp, 0.5),
