@@ -44,7 +44,14 @@ def _sinc(a: np.ndarray, derivative: bool = True) -> tuple[np.ndarray, np.ndarra
 def arc_rollout(x0: np.ndarray, u_plan: np.ndarray, ts: float) -> np.ndarray:
     """States (N+1, 3) [m, m, rad] of the exact kinematics (module docstring) along ``u_plan`` (N, 3) from
     ``x0``, each twist held for ``ts`` [s]."""
-    u = np.asarray(u_plan, dtype=float)
+    return _arc(x0, np.asarray(u_plan, dtype=float), ts)[0]
+
+
+def _arc(
+    x0: np.ndarray, u: np.ndarray, ts: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`arc_rollout`'s states and the per-step numbers the linearisation shares: ``(states, a = Ts ω
+    / 2, g = Ts sinc a, cos φ, sin φ, R(φ) v as m0, m1)`` with φ = θ + a."""
     n = len(u)
     out = np.empty((n + 1, NX))
     out[0] = x0
@@ -59,13 +66,15 @@ def arc_rollout(x0: np.ndarray, u_plan: np.ndarray, ts: float) -> np.ndarray:
     g = ts * s
     c, sn = np.cos(phi), np.sin(phi)
     vx, vy = u[:, 0], u[:, 1]
+    m0 = c * vx - sn * vy
+    m1 = sn * vx + c * vy
     d = np.empty((n, 2))
-    np.multiply(g, c * vx - sn * vy, out=d[:, 0])
-    np.multiply(g, sn * vx + c * vy, out=d[:, 1])
+    np.multiply(g, m0, out=d[:, 0])
+    np.multiply(g, m1, out=d[:, 1])
     p = out[1:, :2]
     np.add.accumulate(d, axis=0, out=p)  # each column's running sum, in order
     p += x0[:2]
-    return out
+    return out, half, g, c, sn, m0, m1
 
 
 def arc_step(x: np.ndarray, u: np.ndarray, ts: float) -> np.ndarray:
@@ -133,17 +142,20 @@ class LinearisedDynamics(ConstraintFamily):
         """Rows about the exact rollout of ``u_bar`` (Hp, 3) from ``x0`` (3,) (single shooting: the point's
         states are consistent with its inputs); returns that rollout (Hp+1, 3) [m, m, rad]."""
         ts = self.ts
-        x_bar = arc_rollout(x0, u_bar, ts)
+        u_bar = np.asarray(u_bar, dtype=float)
+        x_bar, half, g, c, sn, m0, m1 = _arc(x0, u_bar, ts)
         th = x_bar[:-1, 2]
         vx, vy, w = u_bar[:, 0], u_bar[:, 1], u_bar[:, 2]
         a = 0.5 * ts * w
         s, ds = _sinc(a)
-        g = ts * s
+        if a.tobytes() != half.tobytes():
+            # (Ts / 2) ω and (Ts ω) / 2 differ only where Ts ω is subnormal; then this point's own numbers
+            g = ts * s
+            phi = th + a
+            c, sn = np.cos(phi), np.sin(phi)
+            m0 = c * vx - sn * vy  # R(φ) v
+            m1 = sn * vx + c * vy
         ng = -g
-        phi = th + a
-        c, sn = np.cos(phi), np.sin(phi)
-        m0 = c * vx - sn * vy  # R(φ) v
-        m1 = sn * vx + c * vy
         dg = 0.5 * ts * ts * ds  # d(Ts sinc a)/dω
         h = 0.5 * ts * g
         dw0 = dg * m0 - h * m1  # ∂p⁺/∂ω
