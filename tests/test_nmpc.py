@@ -40,10 +40,22 @@ def test_arc_step_is_the_integral_of_eq11_with_the_twist_held():
         [math.cos(2.9), math.sin(2.9)]), atol=1e-15)
 
 
-def test_linearised_rows_are_the_exact_models_first_order_expansion():
-    mpc = make_mpc("nmpc", MPCConfig(horizon=4))
+@pytest.mark.parametrize(
+    ("ts", "omega"),
+    [
+        (0.5, None),  # random twists
+        # ω at rest: 0 and subnormal (sinc's series branch; at Ts = 0.05, (Ts/2) ω and (Ts ω)/2 round apart,
+        # so linearise computes its point's numbers itself instead of reusing the rollout's)
+        (0.05, (0.0, 5e-310, -3.3e-309, 0.3)),
+    ],
+)
+def test_linearised_rows_are_the_exact_models_first_order_expansion(ts, omega):
+    mpc = make_mpc("nmpc", MPCConfig(ts=ts, horizon=4))
     rng = np.random.default_rng(1)
     x0, u_bar = np.array([1.0, 0.5, 0.3]), rng.uniform(-0.4, 0.4, (4, 3))
+    if omega is not None:
+        u_bar[:, 2] = omega
+        assert (0.5 * ts * u_bar[:, 2]).tobytes() != (0.5 * (ts * u_bar[:, 2])).tobytes()
     x_bar = mpc.problem.dynamics.linearise(x0, u_bar)
     qp = mpc.problem.qp.qp()
     rows = qp.layout.rows("dynamics")
@@ -55,8 +67,9 @@ def test_linearised_rows_are_the_exact_models_first_order_expansion():
     # a perturbation δu: the rows' states match the exact model to second order (|δu|² ~ 1e-8)
     du = 1e-4 * rng.standard_normal((4, 3))
     lin = np.linalg.solve(ax, qp.l[rows] - au @ (u_bar + du).ravel())
-    exact = arc_rollout(x0, u_bar + du, 0.5)[1:].ravel()
-    assert np.abs(lin - exact).max() < 1e-8 < np.abs(exact - x_bar[1:].ravel()).max() * 1e-3
+    exact = arc_rollout(x0, u_bar + du, ts)[1:].ravel()
+    err = np.abs(lin - exact).max()
+    assert err < 1e-8 and err < 1e-3 * np.abs(exact - x_bar[1:].ravel()).max()
 
 
 def _plant(x: np.ndarray, u: np.ndarray, ts: float) -> np.ndarray:
