@@ -132,7 +132,8 @@ def roller_name(wheel: int, row: int, k: int) -> str:
 
 
 def _apply_params(spec: mujoco.MjSpec, p: RobotParams) -> None:
-    """Write every robot number of ``p`` into the robot of ``spec`` (the MJCF's values are placeholders)."""
+    """Write every robot number of ``p`` into the robot of ``spec`` (the MJCF's values are placeholders;
+    ``spec`` as `parsed_scene` gives it, without the placeholder rollers)."""
     spec.option.timestep = p.timestep
     base = _apply_base(spec, p)
     _apply_body_geoms(spec, p)
@@ -186,8 +187,9 @@ def _apply_body_geoms(spec: mujoco.MjSpec, p: RobotParams) -> None:
 
 
 def _apply_wheel_hub(spec: mujoco.MjSpec, p: RobotParams, i: int) -> mujoco.MjsBody:
-    """Wheel ``i``'s hub body at L (cos a, sin a) with its inertia and hinge armature, its old rollers
-    deleted. Local x points up, y along the driving direction, z along the hinge axis inwards."""
+    """Wheel ``i``'s hub body at L (cos a, sin a) with its inertia and hinge armature (its placeholder
+    rollers are gone: `parsed_scene`). Local x points up, y along the driving direction, z along the
+    hinge axis inwards."""
     a = p.wheel_angles[i]
     b = spec.body(WHEELS[i])
     b.pos = [p.wheel_distance * math.cos(a), p.wheel_distance * math.sin(a), 0.0]
@@ -200,8 +202,6 @@ def _apply_wheel_hub(spec: mujoco.MjSpec, p: RobotParams, i: int) -> mujoco.MjsB
     b.ipos = [0.0, 0.0, 0.0]
     b.explicitinertial = True
     spec.joint(WHEELS[i]).armature = p.motor_armature
-    for child in [c for c in b.bodies if "_roller_" in c.name]:
-        spec.delete(child)
     return b
 
 
